@@ -1,0 +1,145 @@
+"""The one interface between the case runner and every controller.
+
+Data flows one way: the runner evaluates every task of the case at the current state
+into :class:`TaskRows`, packs them with the nominal stacks and activations into a
+:class:`StepInput`, calls ``controller.step`` once, and integrates/logs the
+:class:`StepResult`. Controllers never see the case file, the model or the log.
+
+Convention for the command variable ``u``: ``u = dq`` (rad/s) at the velocity level and
+``u = ddq`` (rad/s^2) at the acceleration and torque levels; at the torque level the
+runner logs ``tau = M u + h`` (the controller may use ``mass_matrix``/``bias`` for
+torque regularisation or torque limits).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from analyzer.stack import Stack
+
+
+@dataclass(frozen=True)
+class TaskRows:
+    """One task evaluated at the current state, expressed on the command ``u``.
+
+    The task asks ``lower <= A u <= upper`` (componentwise). An equality task has
+    ``lower == upper`` (the desired task velocity at the velocity level, the desired task
+    acceleration minus the drift J̇q̇ at the acceleration/torque level).
+
+    Attributes:
+        name: task name (unique in the case).
+        A: (m, nq) task Jacobian on u.
+        lower: (m,) lower bound.
+        upper: (m,) upper bound.
+        equality: True when the task is an equality task (lower == upper).
+    """
+
+    name: str
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    equality: bool
+
+    @property
+    def desired(self) -> np.ndarray:
+        """The desired value of an equality task (``lower``); midpoint otherwise."""
+        return self.lower if self.equality else 0.5 * (self.lower + self.upper)
+
+    @property
+    def dim(self) -> int:
+        """Number of rows m."""
+        return int(self.A.shape[0])
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """Everything a controller needs for one control step.
+
+    Attributes:
+        t: simulated time in s.
+        q, dq: joint positions (rad or m) and velocities, in the model's joint order.
+        tasks: every task of the case evaluated at (q, dq, t), by name.
+        old: nominal stack before the current schedule event (== new outside transitions).
+        new: nominal stack after the current schedule event.
+        beta: transition progress after the time profile, 0 -> ``old``, 1 -> ``new``.
+        activation: state-driven activation in [0, 1] of each task that declares one
+            (joint-limit buffer, distance, manipulability); tasks absent from the mapping
+            are fully active (1.0).
+        mass_matrix: M(q) (nq x nq) at the acceleration/torque levels, else None.
+        bias: h(q, dq) = C dq + g (nq,) at the acceleration/torque levels, else None.
+    """
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    tasks: Mapping[str, TaskRows]
+    old: Stack
+    new: Stack
+    beta: float
+    activation: Mapping[str, float] = field(default_factory=dict)
+    mass_matrix: np.ndarray | None = None
+    bias: np.ndarray | None = None
+
+    @property
+    def in_transition(self) -> bool:
+        """True while a schedule event is in progress (0 < beta < 1 or stacks differ)."""
+        return self.old != self.new and self.beta < 1.0
+
+    def activation_of(self, name: str) -> float:
+        """State-driven activation of task ``name`` (1.0 if it declares none)."""
+        return float(self.activation.get(name, 1.0))
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One controller step's output (modelled on qpsolvers' ``Solution``).
+
+    Attributes:
+        command: u (dq at the velocity level, ddq at acceleration/torque), shape (nq,).
+        found: False when a solver failed or the result is not finite; the runner then
+            flags the step and applies its documented fallback.
+        status: the solver's status string (``"ok"`` for closed-form controllers).
+        qp_count: number of QPs (or pseudo-inverse cascades) solved in this step.
+        level_commands: for each level of ``StepInput.new`` (highest first), the command
+            of the cascade truncated at that level (used for the priority-violation
+            metric); empty when the controller cannot provide it.
+        extras: anything else worth logging (per-level slacks, iteration counts, ...).
+    """
+
+    command: np.ndarray
+    found: bool = True
+    status: str = "ok"
+    qp_count: int = 0
+    level_commands: tuple[np.ndarray, ...] = ()
+    extras: Mapping[str, Any] = field(default_factory=dict)
+
+
+class Controller(Protocol):
+    """What the runner calls. Implementations are plain classes, one per file.
+
+    Constructed as ``cls(nq=..., level=..., transition=..., **options)`` where
+    ``level`` is ``velocity | acceleration | torque``, ``transition`` the case's
+    transition key, and ``options`` the case's ``[controller_options]`` table.
+    Unknown options or unsupported levels/transitions raise ``ValueError`` with a
+    message naming the option; the case loader turns it into a ``CaseError``.
+    """
+
+    levels: ClassVar[frozenset[str]]
+    transitions: ClassVar[frozenset[str]]
+
+    @classmethod
+    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
+        """Why the change of stack ``old -> new`` cannot be run, or None if it can.
+
+        The case loader calls this for every schedule event before the run starts, so a
+        swap given to a controller that only inserts/removes fails early with a CaseError.
+        """
+        ...
+
+    def step(self, inp: StepInput) -> StepResult:
+        """Compute one command from one step's input."""
+        ...

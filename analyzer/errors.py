@@ -1,0 +1,70 @@
+"""One exception hierarchy for the whole analyzer.
+
+Every error carries the data that explains it (file, key path, value, expectation) as
+attributes, and a message that names them, so the CLI can print it on one line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+class AnalyzerError(Exception):
+    """Base class of every error the analyzer raises on purpose."""
+
+
+class CaseError(AnalyzerError):
+    """A case file is invalid.
+
+    Attributes:
+        file: the case file (or None for an in-memory case).
+        key: the key path inside the case, e.g. ``tasks[1].target``.
+        expected: what was expected there.
+        value: the offending value (``None`` when the key is missing).
+    """
+
+    def __init__(
+        self, file: str | Path | None, key: str, expected: str, value: Any = None
+    ) -> None:
+        self.file = None if file is None else str(file)
+        self.key = key
+        self.expected = expected
+        self.value = value
+        where = f"{self.file}: " if self.file else ""
+        got = "" if value is None else f", got {value!r}"
+        super().__init__(f"{where}{key}: expected {expected}{got}")
+
+
+class ModelError(AnalyzerError):
+    """A robot model (URDF) is invalid or a frame/joint name is unknown.
+
+    Attributes:
+        file: the URDF file (or None).
+        element: the offending element, e.g. ``joint 'j3'`` or ``frame 'tool'``.
+        expected: what was expected.
+    """
+
+    def __init__(self, file: str | Path | None, element: str, expected: str) -> None:
+        self.file = None if file is None else str(file)
+        self.element = element
+        self.expected = expected
+        where = f"{self.file}: " if self.file else ""
+        super().__init__(f"{where}{element}: expected {expected}")
+
+
+class SolverError(AnalyzerError):
+    """A QP or linear-algebra solve failed in a way the caller asked to treat as fatal.
+
+    Attributes:
+        solver: the solver plugin name (e.g. ``qpoases``).
+        status: the solver's own return status.
+        level: the cascade level (0 = highest) where it happened, if known.
+    """
+
+    def __init__(self, solver: str, status: str, level: int | None = None) -> None:
+        self.solver = solver
+        self.status = status
+        self.level = level
+        at = "" if level is None else f" at level {level}"
+        super().__init__(f"solver {solver!r} failed{at}: {status}")
