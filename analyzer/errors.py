@@ -24,9 +24,7 @@ class CaseError(AnalyzerError):
         value: the offending value (``None`` when the key is missing).
     """
 
-    def __init__(
-        self, file: str | Path | None, key: str, expected: str, value: Any = None
-    ) -> None:
+    def __init__(self, file: str | Path | None, key: str, expected: str, value: Any = None) -> None:
         self.file = None if file is None else str(file)
         self.key = key
         self.expected = expected

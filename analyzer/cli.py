@@ -1,0 +1,154 @@
+"""Command line: ``analyzer run | reproduce | report | list | codegen``.
+
+Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
+and exit with status 2, without a traceback and without writing a partial result folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from analyzer.errors import AnalyzerError
+
+DEFAULT_OUT = Path("results")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="analyzer",
+        description="Continuous task transitions in prioritized robot control: run cases, "
+        "log MCAP for Foxglove, measure continuity, priority violation and cost.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run one or more cases")
+    run.add_argument("cases", nargs="+", help="case file paths or names in cases/")
+    run.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output root (results/)")
+    _common_run_flags(run)
+
+    rep = sub.add_parser("reproduce", help="run every paper case and write REPORT.md")
+    rep.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output root (results/)")
+    rep.add_argument("--cases", nargs="*", default=None, help="only these cases")
+    _common_run_flags(rep)
+
+    report = sub.add_parser("report", help="recompute metrics from MCAP logs")
+    report.add_argument("mcaps", nargs="+", type=Path, help="run.mcap files")
+    report.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+    sub.add_parser("list", help="list the shipped cases")
+
+    cg = sub.add_parser(
+        "codegen",
+        help="export C code of a robot model (ROBOT or URDF) or of a case's controller step",
+        add_help=False,
+    )
+    cg.add_argument("args", nargs=argparse.REMAINDER)
+    return p
+
+
+def _common_run_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-codegen",
+        action="store_true",
+        help="use interpreted CasADi Functions instead of generated, compiled C",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``analyzer`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except AnalyzerError as exc:
+        print(f"analyzer: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "analyzer: interrupted (logs written so far are finished and readable)", file=sys.stderr
+        )
+        return 130
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "list":
+        return _cmd_list()
+    if args.command == "run":
+        return _cmd_run(args.cases, args)
+    if args.command == "reproduce":
+        from analyzer.reproduce import reproduce
+
+        reproduce(
+            args.out,
+            cases=args.cases,
+            codegen=not args.no_codegen,
+            figures=not args.no_figures,
+            progress=not args.quiet,
+        )
+        return 0
+    if args.command == "report":
+        return _cmd_report(args.mcaps, as_json=args.json)
+    if args.command == "codegen":
+        from analyzer.codegen import codegen_main
+
+        return codegen_main(list(args.args))
+    raise AssertionError(args.command)
+
+
+def _cmd_list() -> int:
+    from analyzer.case import list_cases, load_case
+
+    for path in list_cases():
+        try:
+            case = load_case(path)
+            print(f"{case.name:<34} {case.level:<12} {case.controller:<18} {case.description}")
+        except AnalyzerError as exc:
+            print(f"{path.stem:<34} INVALID: {exc}")
+    return 0
+
+
+def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
+    from analyzer.case import load_case
+    from analyzer.report import format_metrics_summary
+    from analyzer.simulation import prepare, run_prepared
+
+    # validate every case (and build its compiled functions) before running any
+    setups = [prepare(load_case(n), codegen=not args.no_codegen) for n in names]
+    for setup in setups:
+        res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
+        print(
+            f"{setup.case.name}: {res.steps} steps in {res.wall_time_s:.1f} s "
+            f"({res.steps_per_s:.0f} steps/s), {res.failed_steps} failed -> {res.out_dir}"
+        )
+        print(format_metrics_summary(dict(res.metrics or {})))
+    return 0
+
+
+def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
+    from analyzer.log import read_run
+    from analyzer.report import compare_table, format_metrics_summary
+    from analyzer.simulation import run_metrics
+
+    metrics = {}
+    for path in mcaps:
+        if not path.is_file():
+            raise AnalyzerError(f"{path}: expected an existing run.mcap file")
+        run = read_run(path)
+        name = str(run.case.get("name", path.parent.name))
+        metrics[name if name not in metrics else str(path)] = run_metrics(run)
+    if as_json:
+        print(json.dumps(metrics, indent=2, sort_keys=True))
+    elif len(metrics) == 1:
+        print(format_metrics_summary(next(iter(metrics.values()))))
+    else:
+        print(compare_table(metrics))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,147 @@
+"""The continuous inverse of Mansard–Khatib 2008 (Lee 2012 Appendix I)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from analyzer.controllers.base import StepInput, StepResult
+from analyzer.controllers.pinv import (
+    CascadeLevel,
+    LevelInverse,
+    PinvOptions,
+    activations,
+    cascade,
+    failed_result,
+    new_level_positions,
+    pinv_pair,
+    reorder_reason,
+    setup,
+    stack_problem,
+    step_result,
+    subset_weights,
+    union_stack,
+)
+from analyzer.stack import Stack
+
+
+def continuous_inverse(
+    A: np.ndarray,
+    sizes: Sequence[int],
+    h: Sequence[float],
+    options: PinvOptions,
+    scale: float | None = None,
+) -> LevelInverse:
+    """``A^{⊕H} = sum_P (prod_{i in P} h_i prod_{i not in P} (1 - h_i)) A_P^+``.
+
+    Lee 2012 eq. (I.6)–(I.7) / Mansard–Khatib 2008: ``A_P^+`` is the pseudo-inverse of the
+    rows of the tasks in P, placed in the columns of those tasks (zeros elsewhere). Only
+    the ``2^p`` subsets with a non-zero weight are formed (p = number of tasks with
+    ``0 < h < 1``, see :func:`~analyzer.controllers.pinv.subset_weights`), so h = 0 gives
+    exactly the inverse without the task and h = 1 for all tasks exactly ``A^+``.
+
+    Args:
+        A: (sum sizes, n) stacked rows of the tasks.
+        sizes: number of rows of each task, in order.
+        h: activation of each task in [0, 1].
+        options: damping (each ``A_P^+`` is damped) and cutoff.
+        scale: cutoff reference for every subset (None: each subset's largest singular
+            value).
+
+    Returns:
+        The damped and exact continuous inverses (n, sum sizes) and the SVD count.
+    """
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    rows_of = [np.arange(offsets[i], offsets[i + 1]) for i in range(len(sizes))]
+    damped = np.zeros((A.shape[1], A.shape[0]))
+    exact = np.zeros_like(damped)
+    solves = 0
+    for subset, weight in subset_weights(dict(enumerate(h))):
+        if not subset or weight == 0.0:
+            continue
+        rows = np.concatenate([rows_of[i] for i in sorted(subset)])
+        d, e = pinv_pair(A[rows], options.damping, options.rcond, scale)
+        damped[:, rows] += weight * d
+        exact[:, rows] += weight * e
+        solves += 1
+    return LevelInverse(damped, exact, solves)
+
+
+def _level_inverse(
+    A: np.ndarray, level: CascadeLevel, options: PinvOptions, scale: float
+) -> LevelInverse:
+    """The continuous inverse as the level inverse of :func:`~analyzer.controllers.pinv.cascade`."""
+    return continuous_inverse(A, level.sizes, level.h, options, scale)
+
+
+class ContinuousInverseController:
+    """Prioritized IK with the continuous inverse ``(J_k N_{k-1})^{⊕H_k}`` at every level.
+
+    One level: ``dq = J^{⊕H} x`` (Lee 2012 eq. (I.7)), which Lee shows equal to the IDV of
+    equal-priority tasks (Appendix I).
+
+    Several levels — **our decision** (Lee 2012 only notes that the continuous inverse is
+    "limited" for hierarchies): the recursion of
+    :func:`~analyzer.controllers.pinv.cascade` with the level's pseudo-inverse replaced by
+    its continuous inverse, in the correction *and* in the projector::
+
+        dq_k = dq_{k-1} + (J_k N_{k-1})^{⊕H_k} (x_k - J_k dq_{k-1})
+        N_k  = N_{k-1} - (J_k N_{k-1})^{⊕H_k} (J_k N_{k-1})
+
+    With ``h_i = 0`` task i vanishes from both (its columns of the inverse are 0), so the
+    command is exactly the solution without it; with every h = 1 it is the classical
+    cascade; and it is continuous in the activations in between. Unlike IDV it is not the
+    prioritized solution of intermediate values (the partially active projector
+    ``N_k`` is not idempotent), so IDV and this controller differ for 0 < h < 1 across
+    levels.
+
+    Transitions ``continuous_inverse`` and ``idv`` (same behaviour): schedule events run the
+    union stack with ``h = schedule × state``; swaps/reorders are not supported.
+
+    Options: ``damping`` λ (each subset pseudo-inverse is damped, the projector uses the
+    undamped ones) and ``rcond`` (relative to the level's unprojected rows).
+
+    StepResult: ``qp_count`` = number of cascades (1, or 0 for an empty stack);
+    ``extras["pinv_solves"]`` = SVD-based pseudo-inverses (``sum_k 2^{p_k}``).
+    """
+
+    name: ClassVar[str] = "continuous_inverse"
+    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
+    transitions: ClassVar[frozenset[str]] = frozenset({"continuous_inverse", "idv"})
+
+    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
+        """Validate the arguments (ValueError naming the offending one) and parse options."""
+        self.nq = int(nq)
+        self.options = setup(
+            self.name,
+            nq=nq,
+            level=level,
+            transition=transition,
+            transitions=self.transitions,
+            options=options,
+        )
+
+    @classmethod
+    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
+        """The reason for a swap/reorder of kept tasks; None for insertions/removals."""
+        return reorder_reason(old, new)
+
+    def step(self, inp: StepInput) -> StepResult:
+        """One command: the continuous-inverse cascade over the event's stack."""
+        stack = inp.new if inp.old == inp.new else union_stack(inp.old, inp.new)
+        h = activations(inp, stack)
+        problem = stack_problem(inp, stack, h, self.nq, self.name)
+        included = [n for n, value in h.items() if value > 0.0]
+        try:
+            res = cascade(problem.levels(included), self.nq, self.options, _level_inverse)
+        except np.linalg.LinAlgError as exc:
+            return failed_result(self.nq, exc)
+        positions = new_level_positions(inp.new, stack)
+        return step_result(
+            res.command,
+            [res.level_commands[i] for i in positions],
+            qp_count=1 if included else 0,
+            extras={"pinv_solves": res.solves},
+        )

@@ -1,0 +1,287 @@
+"""``run.mcap`` reader: the logged run as numpy arrays (:class:`RunData`).
+
+A finished file is read through its index (``mcap.reader.make_reader``). A file without
+a valid summary/footer (the process was killed) is scanned record by record up to the
+first incomplete record, best effort; :attr:`RunData.complete` tells which case it was.
+A step is kept only when its state, tasks and solver messages are all present (they
+share the step's log time), so a file cut inside a step ends at the previous one.
+
+``null`` numbers (sanitised non-finite values, unavailable residuals) read back as NaN.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import zstandard
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from analyzer.errors import AnalyzerError
+from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS, TOPICS
+from analyzer.stack import Stack, as_stack
+
+_LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
+_SCAN_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
+
+
+class LoggedEvent(NamedTuple):
+    """One ``/analyzer/events`` message: time (s), level name, source name, text."""
+
+    t: float
+    level: str
+    name: str
+    message: str
+
+
+@dataclass(frozen=True, eq=False)
+class TaskSeries:
+    """One task over the K logged steps (NaN / level -1 where it was not logged).
+
+    Attributes:
+        level: (K,) int, 0 = highest, -1 = not in the stack.
+        activation: (K,) in [0, 1].
+        value, target, error: (K, d) in the task's units.
+        error_norm, residual, truncated_residual: (K,).
+    """
+
+    level: np.ndarray
+    activation: np.ndarray
+    value: np.ndarray
+    target: np.ndarray
+    error: np.ndarray
+    error_norm: np.ndarray
+    residual: np.ndarray
+    truncated_residual: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        """Dimension d of the task value."""
+        return int(self.value.shape[1])
+
+
+@dataclass(frozen=True, eq=False)
+class RunData:
+    """A logged run, one row per step.
+
+    Attributes:
+        path: the MCAP file.
+        t: (K,) simulated time in s.
+        q, dq, command: (K, nq).
+        step_time_s: (K,) wall time of each controller step in s.
+        qp_count: (K,) int.
+        found: (K,) bool.
+        status: solver status per step.
+        tasks: per task name, in the order of the first tasks message.
+        stacks: nominal stack per step.
+        events: ``/analyzer/events`` messages in time order.
+        case: the ``analyzer.case`` metadata, JSON-decoded.
+        environment: the ``analyzer.environment`` metadata.
+        control_level: ``velocity`` | ``acceleration`` | ``torque`` (from the state messages,
+            else the case's ``level``; ``""`` when unknown).
+        complete: False when the file had no valid index (read by a best-effort scan).
+        attachments: names of the attachments (the URDF).
+    """
+
+    path: Path
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    command: np.ndarray
+    step_time_s: np.ndarray
+    qp_count: np.ndarray
+    found: np.ndarray
+    status: list[str]
+    tasks: dict[str, TaskSeries]
+    stacks: list[Stack]
+    events: list[LoggedEvent]
+    case: dict[str, Any]
+    environment: dict[str, str]
+    control_level: str = ""
+    complete: bool = True
+    attachments: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def steps(self) -> int:
+        """Number K of logged steps."""
+        return int(self.t.shape[0])
+
+    @property
+    def name(self) -> str:
+        """The case name (the file's parent folder name when the case has none)."""
+        return str(self.case.get("name") or self.path.parent.name or self.path.stem)
+
+
+@dataclass
+class _Records:
+    """Raw decoded content of a file."""
+
+    messages: dict[str, list[tuple[int, Any]]]
+    metadata: dict[str, dict[str, str]]
+    attachments: list[str]
+    complete: bool
+
+
+def _decode(message: Message) -> Any:
+    return json.loads(message.data)
+
+
+def _indexed(path: Path) -> _Records | None:
+    """Read through the summary; None when the file has no usable index."""
+    topics = {t.topic: key for key, t in TOPICS.items()}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        try:
+            summary = reader.get_summary()
+        except _SCAN_ERRORS:
+            return None
+        if summary is None or not summary.chunk_indexes:
+            return None
+        msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in TOPICS}
+        for _, channel, message in reader.iter_messages(topics=list(topics)):
+            msgs[topics[channel.topic]].append((message.log_time, _decode(message)))
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        atts = [a.name for a in reader.iter_attachments()]
+    return _Records(msgs, meta, atts, True)
+
+
+def _scan(path: Path) -> _Records:
+    """Read record by record until the first incomplete one (truncated file)."""
+    topics = {t.topic: key for key, t in TOPICS.items()}
+    msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in TOPICS}
+    meta: dict[str, dict[str, str]] = {}
+    atts: list[str] = []
+    channels: dict[int, str] = {}
+    with open(path, "rb") as f:
+        records = StreamReader(f).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except _SCAN_ERRORS:
+                break
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Message) and channels.get(record.channel_id) in topics:
+                try:
+                    data = _decode(record)
+                except ValueError:
+                    break
+                msgs[topics[channels[record.channel_id]]].append((record.log_time, data))
+            elif isinstance(record, Metadata):
+                meta[record.name] = dict(record.metadata)
+            elif isinstance(record, Attachment):
+                atts.append(record.name)
+            elif isinstance(record, Schema):
+                continue
+    for v in msgs.values():
+        v.sort(key=lambda m: m[0])
+    return _Records(msgs, meta, atts, False)
+
+
+def decode_metadata_value(s: str) -> Any:
+    """Inverse of :func:`analyzer.log.writer.metadata_value`: JSON when it parses."""
+    try:
+        return json.loads(s)
+    except ValueError:
+        return s
+
+
+def _floats(rows: Iterable[Any], width: int | None = None) -> np.ndarray:
+    """(K, n) float array from lists of numbers/None (None -> NaN, short rows NaN-padded)."""
+    rows = [[np.nan if x is None else x for x in (r or [])] for r in rows]
+    n = max((len(r) for r in rows), default=0) if width is None else width
+    out = np.full((len(rows), n), np.nan)
+    for i, r in enumerate(rows):
+        m = min(len(r), n)
+        out[i, :m] = r[:m]
+    return out
+
+
+def _scalars(values: Iterable[Any]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+def _task_series(steps: list[list[dict[str, Any]]]) -> dict[str, TaskSeries]:
+    """Per-task arrays from the ``tasks`` field of each step."""
+    names: list[str] = []
+    for step in steps:
+        names += [t["name"] for t in step if t["name"] not in names]
+    by_step = [{t["name"]: t for t in step} for step in steps]
+    missing: dict[str, Any] = {"level": -1}
+    out = {}
+    for name in names:
+        recs = [s.get(name, missing) for s in by_step]
+        dim = max((len(r.get("value") or []) for r in recs), default=0)
+        out[name] = TaskSeries(
+            level=np.array([int(r.get("level", -1)) for r in recs], dtype=int),
+            activation=_scalars(r.get("activation") for r in recs),
+            value=_floats((r.get("value") for r in recs), dim),
+            target=_floats((r.get("target") for r in recs), dim),
+            error=_floats((r.get("error") for r in recs), dim),
+            error_norm=_scalars(r.get("error_norm") for r in recs),
+            residual=_scalars(r.get("residual") for r in recs),
+            truncated_residual=_scalars(r.get("truncated_residual") for r in recs),
+        )
+    return out
+
+
+def read_run(path: Path) -> RunData:
+    """Read a ``run.mcap`` written by :class:`analyzer.log.RunLogger`.
+
+    Args:
+        path: the MCAP file (finished, or truncated by a killed process).
+
+    Returns:
+        The run as arrays; steps are those whose state, tasks and solver messages are all
+        in the file.
+    """
+    path = Path(path)
+    try:
+        rec = _indexed(path) or _scan(path)
+    except InvalidMagic:
+        raise AnalyzerError(f"{path}: expected an MCAP file (bad magic bytes)") from None
+    by_time = {k: dict(rec.messages[k]) for k in ("state", "tasks", "solver")}
+    times = sorted(set(by_time["state"]) & set(by_time["tasks"]) & set(by_time["solver"]))
+    state = [by_time["state"][ns] for ns in times]
+    tasks = [by_time["tasks"][ns] for ns in times]
+    solver = [by_time["solver"][ns] for ns in times]
+    case = {k: decode_metadata_value(v) for k, v in rec.metadata.get(CASE_METADATA, {}).items()}
+    events = [
+        LoggedEvent(
+            ns * 1e-9,
+            _LEVEL_NAMES.get(m.get("level"), "UNKNOWN"),
+            str(m.get("name", "")),
+            str(m.get("message", "")),
+        )
+        for ns, m in rec.messages["events"]
+    ]
+    level = state[0].get("level", "") if state else str(case.get("level", ""))
+    return RunData(
+        path=path,
+        t=_scalars(s["t"] for s in state),
+        q=_floats(s["q"] for s in state),
+        dq=_floats(s["dq"] for s in state),
+        command=_floats(s["command"] for s in state),
+        step_time_s=_scalars(s["step_time_s"] for s in solver),
+        qp_count=np.array([int(s["qp_count"]) for s in solver], dtype=int),
+        found=np.array([bool(s["found"]) for s in solver], dtype=bool),
+        status=[str(s["status"]) for s in solver],
+        tasks=_task_series([m["tasks"] for m in tasks]),
+        stacks=[as_stack(m["stack"]) for m in tasks],
+        events=events,
+        case=case,
+        environment=dict(rec.metadata.get(ENVIRONMENT_METADATA, {})),
+        control_level=str(level),
+        complete=rec.complete,
+        attachments=tuple(rec.attachments),
+    )

@@ -1,0 +1,473 @@
+"""``run.mcap`` writer: JSON messages, zstd chunks, an index, crash-safe.
+
+Log and publish times of every message are the simulated time in ns from the start of
+the run. Topics and schemas: :data:`analyzer.log.schemas.TOPICS`.
+
+Decisions:
+
+* **Batching, no writer thread.** Messages are JSON-encoded in :meth:`RunLogger.step` and
+  kept in a batch that is handed to the MCAP writer (which compresses a ~1 MiB zstd chunk
+  at a time) once the batch holds about one chunk of data. A writer thread would compete
+  with the controller for the GIL (JSON encoding and MCAP record building are Python
+  code) and inflate the measured step times; batching keeps all logging work between
+  steps, on the caller's thread, measured in :attr:`RunLogger.log_time_s`.
+* **Crash safety.** The messages of one step enter the batch together (one list
+  extension), so the file holds only complete steps. While the batch is written and the
+  file finished, SIGINT is deferred (re-raised right after) so a Ctrl-C cannot leave the
+  MCAP writer half-way through a record. ``__exit__`` always finishes the file (data end,
+  summary, index, footer) and never swallows the exception.
+* **Non-finite numbers.** JSON has no NaN/inf and Foxglove cannot parse them: they are
+  written as ``null`` and :meth:`RunLogger.step` returns False (the runner flags the step);
+  the sanitised field paths are in :attr:`RunLogger.last_sanitised`. ``None`` given by the
+  runner (e.g. a truncated residual the controller cannot provide) is a plain ``null``,
+  not a failure.
+* **Metadata values.** ``analyzer.case`` stores every value as a string: non-strings as
+  JSON; a string is stored as is unless it would itself parse as JSON (``"123"``,
+  ``"true"``), in which case it is stored JSON-quoted, so the reader's rule "JSON-decode
+  when possible" restores every value exactly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import json
+import math
+import os
+import platform
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from analyzer.errors import ModelError
+from analyzer.log import foxglove
+from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS, TOPICS
+
+CHUNK_SIZE = 1024 * 1024  # bytes of uncompressed messages per MCAP chunk
+TASK_FIELDS = (
+    "name",
+    "level",
+    "activation",
+    "value",
+    "target",
+    "error",
+    "error_norm",
+    "residual",
+    "truncated_residual",
+)
+
+
+def _json_default(obj: Any) -> Any:
+    """numpy scalars/arrays -> Python numbers/lists (for ``json.dumps(default=...)``)."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot log a {type(obj).__name__} as JSON: {obj!r}")
+
+
+def sanitise(obj: Any, path: str = "", found: list[str] | None = None) -> tuple[Any, list[str]]:
+    """``obj`` with every non-finite float replaced by None, and the paths replaced.
+
+    Args:
+        obj: a JSON-like value (dicts, lists, numbers, numpy arrays/scalars, strings).
+        path: the path of ``obj`` for the report (e.g. ``state.q``).
+        found: list the paths are appended to (a new one when None).
+    """
+    found = [] if found is None else found
+    if isinstance(obj, np.ndarray | np.generic):
+        obj = _json_default(obj)
+    if isinstance(obj, float):
+        if math.isfinite(obj):
+            return obj, found
+        found.append(path)
+        return None, found
+    if isinstance(obj, Mapping):
+        return {
+            k: sanitise(v, f"{path}.{k}" if path else str(k), found)[0] for k, v in obj.items()
+        }, found
+    if isinstance(obj, list | tuple):
+        return [sanitise(v, f"{path}[{i}]", found)[0] for i, v in enumerate(obj)], found
+    return obj, found
+
+
+def encode(msg: Mapping[str, Any], path: str = "") -> tuple[bytes, list[str]]:
+    """Compact JSON of ``msg`` without NaN/inf, and the paths that had to be sanitised."""
+    try:
+        text = json.dumps(msg, allow_nan=False, separators=(",", ":"), default=_json_default)
+        return text.encode(), []
+    except ValueError:
+        clean, bad = sanitise(msg, path)
+        text = json.dumps(clean, allow_nan=False, separators=(",", ":"), default=_json_default)
+        return text.encode(), bad
+
+
+def to_ns(t: float) -> int:
+    """Simulated time in s -> integer ns (the MCAP log time).
+
+    Raises:
+        ValueError: ``t`` is negative or not finite.
+    """
+    t = float(t)
+    if not (math.isfinite(t) and t >= 0.0):
+        raise ValueError(f"t: expected a finite simulated time >= 0 s, got {t!r}")
+    return round(t * 1e9)
+
+
+def metadata_value(value: Any) -> str:
+    """One ``analyzer.case`` metadata value as a string (see the module decisions)."""
+    if isinstance(value, str):
+        try:
+            json.loads(value)
+        except ValueError:
+            return value
+        return json.dumps(value)
+    return json.dumps(value, default=_json_default)
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def environment_info() -> dict[str, str]:
+    """Versions and machine of the run (``analyzer.environment`` metadata)."""
+    return {
+        "python": platform.python_version(),
+        "casadi": _version("casadi"),
+        "pinocchio": _version("pin"),
+        "numpy": _version("numpy"),
+        "mcap": _version("mcap"),
+        "platform": platform.platform(),
+        "cpu": _cpu_model(),
+        "cores": str(os.cpu_count() or 0),
+    }
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Delay SIGINT (Ctrl-C) until the block is done; then deliver it as usual."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, Any]] = []
+    previous = signal.signal(signal.SIGINT, lambda sig, frame: caught.append((sig, frame)))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            if callable(previous):
+                previous(*caught[0])
+            elif previous == signal.SIG_DFL:
+                raise KeyboardInterrupt
+
+
+class RunLogger:
+    """Writes one run to ``run.mcap``; use as a context manager.
+
+    Example::
+
+        with RunLogger(path, case=meta, environment=None, urdf_path=urdf,
+                       link_names=links, link_poses=poses, visuals=visuals) as log:
+            for k in ...:
+                ok = log.step(t=t, q=q, ...)
+
+    Attributes:
+        path: the MCAP file.
+        log_time_s: wall time in s spent in the logger so far (setup, steps, events,
+            finishing), to be reported separately from the controller time.
+        last_sanitised: field paths of the last :meth:`step` whose non-finite values were
+            written as null (empty when the step was clean).
+        steps: number of steps logged.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        case: Mapping[str, Any],
+        environment: Mapping[str, Any] | None,
+        urdf_path: Path | None,
+        link_names: Sequence[str],
+        link_poses: Callable[[np.ndarray], Mapping[str, np.ndarray]],
+        visuals: Sequence[Any],
+        extra_entities: Sequence[Mapping[str, Any]] = (),
+        tf_rate_hz: float = 100.0,
+        chunk_size: int = CHUNK_SIZE,
+    ) -> None:
+        if not tf_rate_hz > 0:
+            raise ValueError(f"tf_rate_hz: expected a positive rate in Hz, got {tf_rate_hz!r}")
+        self.path = Path(path)
+        self._case = dict(case)
+        self._environment = environment
+        self._urdf_path = None if urdf_path is None else Path(urdf_path)
+        self._links = tuple(link_names)
+        self._link_poses = link_poses
+        base = None if self._urdf_path is None else self._urdf_path.parent
+        # validate the scene now so a bad model fails before any file is written
+        self._entities = foxglove.visual_entities(visuals, self._links, base) + [
+            foxglove.complete_entity(e) for e in extra_entities
+        ]
+        self._tf_period_ns = round(1e9 / tf_rate_hz)
+        self._next_tf_ns = 0
+        self._chunk_size = int(chunk_size)
+        self._file: BinaryIO | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._batch: list[tuple[int, int, bytes]] = []
+        self._batch_bytes = 0
+        self._closed = False
+        self.log_time_s = 0.0
+        self.last_sanitised: tuple[str, ...] = ()
+        self.steps = 0
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> RunLogger:
+        t0 = time.perf_counter()
+        if self._writer is not None or self._closed:
+            raise RuntimeError(f"{self.path}: a RunLogger can be entered only once")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        try:
+            self._start()
+        except BaseException:
+            self._file.close()
+            raise
+        self.log_time_s += time.perf_counter() - t0
+        return self
+
+    def _start(self) -> None:
+        w = Writer(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
+        w.start(profile="", library="analyzer")
+        for key, topic in TOPICS.items():
+            sid = w.register_schema(
+                name=topic.schema_name,
+                encoding=SchemaEncoding.JSONSchema,
+                data=topic.schema_json.encode(),
+            )
+            self._channels[key] = w.register_channel(
+                topic=topic.topic, message_encoding=MessageEncoding.JSON, schema_id=sid
+            )
+        w.add_metadata(CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()})
+        env = environment_info() if self._environment is None else self._environment
+        w.add_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
+        if self._urdf_path is not None:
+            try:
+                data = self._urdf_path.read_bytes()
+            except OSError as exc:
+                raise ModelError(self._urdf_path, "URDF file", f"a readable file ({exc})") from None
+            w.add_attachment(
+                create_time=0,
+                log_time=0,
+                name=self._urdf_path.name,
+                media_type="application/xml",
+                data=data,
+            )
+        self._writer = w
+        scene, _ = encode(foxglove.scene_update_msg(self._entities), "scene")
+        self._batch.append((self._channels["scene"], 0, scene))
+        self._flush()
+
+    def __exit__(self, *exc: Any) -> bool:
+        """Finish the file (remaining batch, summary, index) and let any exception through."""
+        t0 = time.perf_counter()
+        self.close()
+        self.log_time_s += time.perf_counter() - t0
+        return False
+
+    def close(self) -> None:
+        """Write what is batched and finish the file (idempotent)."""
+        if self._closed or self._file is None:
+            self._closed = True
+            return
+        self._closed = True
+        with _sigint_deferred():
+            try:
+                if self._writer is not None:
+                    self._write_batch()
+                    self._writer.finish()
+            finally:
+                self._file.close()
+
+    # ------------------------------------------------------------------ writing
+    def _write_batch(self) -> None:
+        w = self._writer
+        for channel, ns, data in self._batch:
+            w.add_message(channel_id=channel, log_time=ns, data=data, publish_time=ns)
+        self._batch = []
+        self._batch_bytes = 0
+
+    def _flush(self) -> None:
+        with _sigint_deferred():
+            self._write_batch()
+
+    def _check_open(self) -> None:
+        if self._writer is None or self._closed:
+            raise RuntimeError(f"{self.path}: log outside the 'with RunLogger(...)' block")
+
+    def _add(self, messages: list[tuple[int, int, bytes]]) -> None:
+        self._batch.extend(messages)
+        self._batch_bytes += sum(len(m[2]) for m in messages)
+        if self._batch_bytes >= self._chunk_size:
+            self._flush()
+
+    def _tf_due(self, ns: int) -> bool:
+        """True at most once per tf period of simulated time (the first step always)."""
+        if ns < self._next_tf_ns:
+            return False
+        self._next_tf_ns = ns + self._tf_period_ns
+        return True
+
+    def step(
+        self,
+        *,
+        t: float,
+        q: Any,
+        dq: Any,
+        command: Any,
+        level: str,
+        tasks: Sequence[Mapping[str, Any]],
+        stack: Sequence[Sequence[str]],
+        step_time_s: float,
+        qp_count: int,
+        status: str,
+        found: bool,
+    ) -> bool:
+        """Log one control step (state, tasks, solver, and /tf when due).
+
+        Args:
+            t: simulated time in s (>= 0).
+            q, dq: joint positions and velocities (nq,).
+            command: the logged command (dq, ddq or tau), (nq,).
+            level: control level (``velocity`` | ``acceleration`` | ``torque``).
+            tasks: one mapping per task with the keys of :data:`TASK_FIELDS`.
+            stack: nominal stack, highest level first.
+            step_time_s: wall time of the controller step in s.
+            qp_count: QPs solved in the step.
+            status: solver status.
+            found: False when the step failed.
+
+        Returns:
+            False when a non-finite number had to be written as null (see
+            :attr:`last_sanitised`), True otherwise.
+
+        Raises:
+            ValueError: ``t`` invalid or a task mapping lacks a key.
+        """
+        t0 = time.perf_counter()
+        self._check_open()
+        ns = to_ns(t)
+        stamp = foxglove.time_msg(ns)
+        t = float(t)
+        task_list = [_task_record(task, i) for i, task in enumerate(tasks)]
+        state = {
+            "timestamp": stamp,
+            "t": t,
+            "q": np.asarray(q, dtype=float).ravel().tolist(),
+            "dq": np.asarray(dq, dtype=float).ravel().tolist(),
+            "command": np.asarray(command, dtype=float).ravel().tolist(),
+            "level": str(level),
+        }
+        tasks_msg = {
+            "timestamp": stamp,
+            "t": t,
+            "tasks": task_list,
+            "stack": [[str(n) for n in lv] for lv in stack],
+        }
+        solver = {
+            "timestamp": stamp,
+            "t": t,
+            "step_time_s": float(step_time_s),
+            "qp_count": int(qp_count),
+            "status": str(status),
+            "found": bool(found),
+        }
+        bad: list[str] = []
+        out = []
+        for key, msg in (("state", state), ("tasks", tasks_msg), ("solver", solver)):
+            data, b = encode(msg, key)
+            bad += b
+            out.append((self._channels[key], ns, data))
+        if self._tf_due(ns):
+            q_arr = np.asarray(q, dtype=float)
+            poses = self._link_poses(q_arr)
+            data, b = encode(foxglove.frame_transforms_msg(ns, poses, self._links), "tf")
+            bad += b
+            out.append((self._channels["tf"], ns, data))
+        self._add(out)
+        self.steps += 1
+        self.last_sanitised = tuple(bad)
+        self.log_time_s += time.perf_counter() - t0
+        return not bad
+
+    def event(self, t: float, message: str, *, level: str = "INFO", name: str = "schedule") -> None:
+        """Log one ``foxglove.Log`` message on ``/analyzer/events``.
+
+        Args:
+            t: simulated time in s of the event.
+            message: text shown in Foxglove's Log panel.
+            level: one of ``UNKNOWN DEBUG INFO WARNING ERROR FATAL``.
+            name: the source (``schedule``, ``solver``, ...).
+
+        Raises:
+            ValueError: unknown ``level`` or invalid ``t``.
+        """
+        t0 = time.perf_counter()
+        self._check_open()
+        if level not in LOG_LEVELS:
+            raise ValueError(f"event level: expected one of {list(LOG_LEVELS)}, got {level!r}")
+        ns = to_ns(t)
+        msg = {
+            "timestamp": foxglove.time_msg(ns),
+            "level": LOG_LEVELS[level],
+            "message": str(message),
+            "name": str(name),
+            "file": "",
+            "line": 0,
+        }
+        data, _ = encode(msg, "event")
+        self._add([(self._channels["events"], ns, data)])
+        self.log_time_s += time.perf_counter() - t0
+
+
+def _task_record(task: Mapping[str, Any], index: int) -> dict[str, Any]:
+    """One entry of ``analyzer.Tasks.tasks`` in schema order.
+
+    Raises:
+        ValueError: a key of :data:`TASK_FIELDS` is missing.
+    """
+    missing = [k for k in TASK_FIELDS if k not in task]
+    if missing:
+        raise ValueError(f"tasks[{index}]: expected keys {list(TASK_FIELDS)}, missing {missing}")
+    return {
+        "name": str(task["name"]),
+        "level": int(task["level"]),
+        "activation": task["activation"],
+        "value": task["value"],
+        "target": task["target"],
+        "error": task["error"],
+        "error_norm": task["error_norm"],
+        "residual": task["residual"],
+        "truncated_residual": task["truncated_residual"],
+    }

@@ -1,0 +1,429 @@
+"""Reference trajectories of tasks: pure functions of time returning (x_d, ẋ_d, ẍ_d).
+
+The ``target`` key of a task table is one of
+
+* a list of numbers: a constant target;
+* the string ``"initial"``: hold the task value at the initial state, ``x0``;
+* a table with a ``type`` (see :data:`TARGET_TYPES`):
+
+  - ``{type = "constant", value = [...]}``;
+  - ``{type = "relative", offset = [...], duration = T, profile = "cubic", start = t0}``:
+    ``x0 + offset`` reached along the profile over ``T`` s from ``t0`` (``T = 0``: a step at
+    ``t0``), e.g. "+10 cm in x from the initial pose";
+  - ``{type = "line", to = [...] | offset = [...], from = [...], start, duration, profile}``:
+    from ``from`` (default ``x0``) to ``to`` (or ``from + offset``);
+  - ``{type = "ellipse", center = [...] | "initial", radii = [a, b], plane = "xy",
+    period = P, start = t0, phase = φ}``: a closed ellipse, see :class:`Ellipse`.
+
+Every target is a frozen dataclass with ``reference(t, x0) -> (x, xd, xdd)`` (numpy arrays
+of the task dimension, units of the task value per s^0, s^1, s^2). Derivatives are
+analytic. This module also holds :class:`CaseTable`, the small typed reader of case tables
+used by the task parsers (it lives here because this module is the leaf of the tasks
+room: ``analyzer.tasks`` imports it, never the other way round).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analyzer.activation import PROFILES
+from analyzer.errors import CaseError
+
+Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(x_d, ẋ_d, ẍ_d) of one target at one instant."""
+
+REQUIRED: Any = object()
+"""Default marker of :class:`CaseTable` getters: the key is required."""
+
+
+# --------------------------------------------------------------------------- case tables
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def as_number(value: Any, key: str, file: Path | str | None) -> float:
+    """``value`` as a float, or CaseError(file, key, "a finite number", value)."""
+    if not _is_number(value):
+        raise CaseError(file, key, "a finite number", value)
+    return float(value)
+
+
+def as_vector(
+    value: Any, key: str, file: Path | str | None, length: int | None = None
+) -> np.ndarray:
+    """``value`` (a list of finite numbers, of ``length`` if given) as a float array.
+
+    Raises:
+        CaseError: not a list of finite numbers, or of the wrong length.
+    """
+    what = "a list of finite numbers" if length is None else f"a list of {length} numbers"
+    if not isinstance(value, list | tuple) or not all(_is_number(x) for x in value):
+        raise CaseError(file, key, what, value)
+    if length is not None and len(value) != length:
+        raise CaseError(file, key, what, value)
+    if not value:
+        raise CaseError(file, key, "a non-empty list of finite numbers", value)
+    return np.array(value, dtype=float)
+
+
+@dataclass(frozen=True)
+class CaseTable:
+    """A view on one table of a case file that knows its key path and file.
+
+    Every getter raises :class:`~analyzer.errors.CaseError` naming ``path.key``, what was
+    expected and the offending value.
+
+    Attributes:
+        data: the raw table (from ``tomllib``).
+        path: key path of the table inside the case, e.g. ``tasks[1]``.
+        file: the case file, or None for an in-memory case.
+    """
+
+    data: Mapping[str, Any]
+    path: str
+    file: Path | str | None = None
+
+    def key(self, name: str) -> str:
+        """Key path of entry ``name``: ``tasks[1].target``."""
+        return f"{self.path}.{name}" if self.path else name
+
+    def error(self, name: str, expected: str, value: Any = None) -> CaseError:
+        """A CaseError about entry ``name`` of this table."""
+        return CaseError(self.file, self.key(name), expected, value)
+
+    def has(self, name: str) -> bool:
+        """True when the table has entry ``name``."""
+        return name in self.data
+
+    def check_keys(self, allowed: Iterable[str]) -> None:
+        """Raise on the first key (sorted) that is not in ``allowed``."""
+        allowed = sorted(set(allowed))
+        for name in sorted(self.data):
+            if name not in allowed:
+                raise self.error(name, f"one of the keys {allowed} (unknown key)", name)
+
+    def get(self, name: str, default: Any = REQUIRED) -> Any:
+        """The raw entry ``name``; CaseError if it is missing and has no default."""
+        if name in self.data:
+            return self.data[name]
+        if default is REQUIRED:
+            raise self.error(name, "a value (required key is missing)")
+        return default
+
+    def number(
+        self,
+        name: str,
+        default: Any = REQUIRED,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+    ) -> float:
+        """Entry ``name`` as a float (optionally > 0 or >= 0)."""
+        if name not in self.data and default is not REQUIRED:
+            return default
+        value = as_number(self.get(name), self.key(name), self.file)
+        if positive and not value > 0:
+            raise self.error(name, "a positive number", value)
+        if nonnegative and not value >= 0:
+            raise self.error(name, "a number >= 0", value)
+        return value
+
+    def vector(self, name: str, length: int | None = None, default: Any = REQUIRED) -> np.ndarray:
+        """Entry ``name`` as a float array (of ``length`` if given)."""
+        if name not in self.data and default is not REQUIRED:
+            return default
+        return as_vector(self.get(name), self.key(name), self.file, length)
+
+    def string(self, name: str, choices: Iterable[str] | None = None, default: Any = REQUIRED) -> str:
+        """Entry ``name`` as a string (one of ``choices`` if given)."""
+        value = self.get(name, default)
+        if not isinstance(value, str) or not value:
+            raise self.error(name, "a non-empty string", value)
+        if choices is not None and value not in choices:
+            raise self.error(name, f"one of {sorted(choices)}", value)
+        return value
+
+    def table(self, name: str) -> CaseTable:
+        """Entry ``name`` as a sub-table (required)."""
+        value = self.get(name)
+        if not isinstance(value, Mapping):
+            raise self.error(name, "a table", value)
+        return CaseTable(value, self.key(name), self.file)
+
+
+# ----------------------------------------------------------------------------- profiles
+
+_TANH_STEEPNESS = 6.0  # the default steepness k of analyzer.activation.tanh_sigmoid
+
+
+def _linear_rates(s: float) -> tuple[float, float]:
+    return (1.0, 0.0) if 0.0 < s < 1.0 else (0.0, 0.0)
+
+
+def _cubic_rates(s: float) -> tuple[float, float]:
+    # h = 3 s^2 - 2 s^3  ->  h' = 6 s (1 - s), h'' = 6 - 12 s  (Kim 2019 Fig. 3 cubic spline)
+    return (6.0 * s * (1.0 - s), 6.0 - 12.0 * s) if 0.0 < s < 1.0 else (0.0, 0.0)
+
+
+def _tanh_rates(s: float) -> tuple[float, float]:
+    if not 0.0 < s < 1.0:
+        return 0.0, 0.0
+    k = _TANH_STEEPNESS
+    th = math.tanh(k * (s - 0.5))
+    sech2 = 1.0 - th * th
+    scale = 1.0 / (2.0 * math.tanh(0.5 * k))
+    return scale * k * sech2, scale * (-2.0 * k * k * sech2 * th)
+
+
+PROFILE_RATES: dict[str, Callable[[float], tuple[float, float]]] = {
+    "linear": _linear_rates,
+    "cubic": _cubic_rates,
+    "smooth": _cubic_rates,
+    "tanh": _tanh_rates,
+}
+"""First and second derivatives ``(h'(s), h''(s))`` of each profile of
+:data:`analyzer.activation.PROFILES` (0 outside the open interval (0, 1), where the
+profiles are clamped). Every profile usable by a target needs an entry here."""
+
+
+def profile_value(name: str, s: float) -> tuple[float, float, float]:
+    """``(h, h', h'')`` of profile ``name`` at normalised time ``s`` (clamped to [0, 1])."""
+    rate, accel = PROFILE_RATES[name](s)
+    return float(PROFILES[name](s)), rate, accel
+
+
+# ------------------------------------------------------------------------------ targets
+
+
+def _array(values: tuple[float, ...] | None, fallback: np.ndarray) -> np.ndarray:
+    return np.array(fallback if values is None else values, dtype=float)
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A constant target; ``value = None`` holds the initial value ``x0`` ("initial")."""
+
+    value: tuple[float, ...] | None = None
+
+    def reference(self, t: float, x0: np.ndarray) -> Reference:
+        """(x_d, 0, 0)."""
+        x = _array(self.value, x0)
+        return x, np.zeros_like(x), np.zeros_like(x)
+
+
+@dataclass(frozen=True)
+class Line:
+    """A straight move from ``origin`` to ``goal`` along a time profile.
+
+    ``origin = None`` starts from ``x0``; ``goal = None`` ends at ``origin + offset``
+    (that is the "relative" target). With ``s = (t - start) / duration`` and the profile
+    ``h(s)``: ``x = a + (b - a) h``, ``ẋ = (b - a) h' / T``, ``ẍ = (b - a) h'' / T²``.
+    ``duration = 0`` is a step at ``start`` (zero derivatives).
+    """
+
+    origin: tuple[float, ...] | None
+    goal: tuple[float, ...] | None
+    offset: tuple[float, ...] | None
+    start: float = 0.0
+    duration: float = 0.0
+    profile: str = "cubic"
+
+    def reference(self, t: float, x0: np.ndarray) -> Reference:
+        """Position, velocity and acceleration of the move at time ``t`` (s)."""
+        a = _array(self.origin, x0)
+        b = _array(self.goal, a + np.asarray(self.offset, dtype=float))
+        if self.duration <= 0.0:
+            h, rate, accel = float(t >= self.start), 0.0, 0.0
+        else:
+            h, rate, accel = profile_value(self.profile, (t - self.start) / self.duration)
+            rate, accel = rate / self.duration, accel / self.duration**2
+        return a + (b - a) * h, (b - a) * rate, (b - a) * accel
+
+
+@dataclass(frozen=True)
+class Ellipse:
+    """A closed ellipse in the plane of two components of the target vector.
+
+    With ``θ(t) = phase + 2π (t - start) / period`` for ``t >= start`` (``θ = phase`` and
+    zero derivatives before ``start``), ``e1``, ``e2`` the unit vectors of the two plane
+    components and ``c`` the center:
+
+        x = c + a cos θ e1 + b sin θ e2
+        ẋ = ω (-a sin θ e1 + b cos θ e2),  ẍ = -ω² (a cos θ e1 + b sin θ e2),  ω = 2π/P
+
+    Decision (the center): ``center = [...]`` is absolute (the other components of x
+    are those of the center); ``center = "initial"`` puts the center at ``x0`` (the target
+    then starts at ``x0 + a e1`` for phase 0: a jump of ``a`` from the initial value);
+    without ``center`` the ellipse passes through ``x0`` at ``t = start``:
+    ``c = x0 - (a cos φ e1 + b sin φ e2)``, so the trajectory starts exactly at ``x0``
+    (continuous in position; the velocity jumps from 0 to ``ω b e2`` for φ = 0).
+
+    Attributes:
+        center: absolute center, or None (see ``mode``).
+        mode: ``"absolute"``, ``"initial"`` (center = x0) or ``"start"`` (through x0).
+        radii: semi-axes (a, b) along e1 and e2, in units of the target.
+        plane: indices of the two components (``plane = "xz"`` -> (0, 2)).
+        period: P in s (> 0).
+        start: t0 in s.
+        phase: φ in rad.
+    """
+
+    center: tuple[float, ...] | None
+    mode: str
+    radii: tuple[float, float]
+    plane: tuple[int, int]
+    period: float
+    start: float = 0.0
+    phase: float = 0.0
+
+    def _offset(self, theta: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        cos_part, sin_part = np.zeros(n), np.zeros(n)
+        cos_part[self.plane[0]] = self.radii[0] * math.cos(theta)
+        sin_part[self.plane[1]] = self.radii[1] * math.sin(theta)
+        return cos_part, sin_part
+
+    def reference(self, t: float, x0: np.ndarray) -> Reference:
+        """Position, velocity and acceleration on the ellipse at time ``t`` (s)."""
+        x0 = np.asarray(x0, dtype=float)
+        n = x0.shape[0]
+        if self.mode == "absolute":
+            center = np.array(self.center, dtype=float)
+        elif self.mode == "initial":
+            center = x0.copy()
+        else:  # "start": through x0 at t = start
+            cos0, sin0 = self._offset(self.phase, n)
+            center = x0 - cos0 - sin0
+        omega = 2.0 * math.pi / self.period if t >= self.start else 0.0
+        theta = self.phase + omega * (t - self.start)
+        cos_part, sin_part = self._offset(theta, n)
+        # d/dθ (a cos θ e1 + b sin θ e2) = -a sin θ e1 + b cos θ e2
+        tangent = np.zeros(n)
+        tangent[self.plane[0]] = -self.radii[0] * math.sin(theta)
+        tangent[self.plane[1]] = self.radii[1] * math.cos(theta)
+        return center + cos_part + sin_part, omega * tangent, -(omega**2) * (cos_part + sin_part)
+
+
+Target = Constant | Line | Ellipse
+"""Any reference trajectory: ``reference(t, x0) -> (x_d, ẋ_d, ẍ_d)``."""
+
+
+# ------------------------------------------------------------------------------ parsing
+
+_TIMING_KEYS = ("start", "duration", "profile")
+
+
+def _tuple(table: CaseTable, name: str, dim: int) -> tuple[float, ...]:
+    return tuple(float(x) for x in table.vector(name, dim))
+
+
+def _profile(table: CaseTable) -> str:
+    name = table.string("profile", choices=sorted(PROFILE_RATES), default="cubic")
+    if name not in PROFILES:
+        raise table.error("profile", f"one of {sorted(PROFILES)}", name)
+    return name
+
+
+def _parse_constant(table: CaseTable, dim: int) -> Target:
+    table.check_keys(("type", "value"))
+    return Constant(_tuple(table, "value", dim))
+
+
+def _parse_relative(table: CaseTable, dim: int) -> Target:
+    table.check_keys(("type", "offset", *_TIMING_KEYS))
+    return Line(
+        origin=None,
+        goal=None,
+        offset=_tuple(table, "offset", dim),
+        start=table.number("start", 0.0),
+        duration=table.number("duration", 0.0, nonnegative=True),
+        profile=_profile(table),
+    )
+
+
+def _parse_line(table: CaseTable, dim: int) -> Target:
+    table.check_keys(("type", "from", "to", "offset", *_TIMING_KEYS))
+    if table.has("to") == table.has("offset"):
+        raise table.error("to", "exactly one of 'to' and 'offset'", table.get("to", None))
+    return Line(
+        origin=_tuple(table, "from", dim) if table.has("from") else None,
+        goal=_tuple(table, "to", dim) if table.has("to") else None,
+        offset=_tuple(table, "offset", dim) if table.has("offset") else None,
+        start=table.number("start", 0.0),
+        duration=table.number("duration", 0.0, nonnegative=True),
+        profile=_profile(table),
+    )
+
+
+def _parse_ellipse(table: CaseTable, dim: int) -> Target:
+    table.check_keys(("type", "center", "radii", "plane", "period", "start", "phase"))
+    letters = "xyz"[: min(dim, 3)]
+    plane = table.string("plane", default="xy")
+    if len(plane) != 2 or plane[0] == plane[1] or not set(plane) <= set(letters):
+        raise table.error(
+            "plane", f"two different letters of {letters!r} (components of the target)", plane
+        )
+    center, mode = None, "start"
+    raw_center = table.get("center", None)
+    if raw_center == "initial":
+        mode = "initial"
+    elif isinstance(raw_center, list):
+        center, mode = _tuple(table, "center", dim), "absolute"
+    elif raw_center is not None:
+        raise table.error("center", f'a list of {dim} numbers or "initial"', raw_center)
+    radii = table.vector("radii", 2)
+    if np.any(radii < 0):
+        raise table.error("radii", "two semi-axes >= 0", radii.tolist())
+    return Ellipse(
+        center=center,
+        mode=mode,
+        radii=(float(radii[0]), float(radii[1])),
+        plane=(letters.index(plane[0]), letters.index(plane[1])),
+        period=table.number("period", positive=True),
+        start=table.number("start", 0.0),
+        phase=table.number("phase", 0.0),
+    )
+
+
+TARGET_TYPES: dict[str, Callable[[CaseTable, int], Target]] = {
+    "constant": _parse_constant,
+    "relative": _parse_relative,
+    "line": _parse_line,
+    "ellipse": _parse_ellipse,
+}
+"""Parsers of the table form of ``target`` by its ``type``."""
+
+
+def target_from_value(value: Any, key_path: str, case_file: Path | str | None, dim: int) -> Target:
+    """Parse the ``target`` entry of a task (a list, ``"initial"`` or a typed table).
+
+    Args:
+        value: the raw TOML value.
+        key_path: its key path, e.g. ``tasks[1].target`` (used in error messages).
+        case_file: the case file (or None).
+        dim: the task dimension every vector must have.
+
+    Raises:
+        CaseError: wrong type, wrong length, unknown target type or unknown key.
+    """
+    if value == "initial":
+        return Constant(None)
+    if isinstance(value, list):
+        return Constant(tuple(float(x) for x in as_vector(value, key_path, case_file, dim)))
+    if not isinstance(value, Mapping):
+        raise CaseError(
+            case_file,
+            key_path,
+            f'a list of {dim} numbers, "initial" or a table with type in {sorted(TARGET_TYPES)}',
+            value,
+        )
+    table = CaseTable(value, key_path, case_file)
+    kind = table.string("type", choices=TARGET_TYPES)
+    return TARGET_TYPES[kind](table, dim)

@@ -1,0 +1,290 @@
+"""The Task contract, the control laws, and the helpers every task type shares.
+
+A task is a frozen dataclass built from one ``[[tasks]]`` table. It builds symbolic
+CasADi expressions of ``lower <= A u <= upper`` on the command ``u`` (``u = dq`` at the
+velocity level, ``u = ddq`` at the acceleration and torque levels) from the symbols
+``q``, ``dq`` and its parameter vector ``p`` (``n_params`` numbers per step, filled by
+``parameters(t, x0)`` from its reference trajectory).
+
+Control laws of equality tasks (:func:`tracking_law`), with ``x`` the task value,
+``J`` its Jacobian, ``(x_d, ẋ_d, ẍ_d)`` the reference:
+
+* velocity level (Lee 2012 eq. (27), plus the reference's feed-forward):
+  ``J dq = ẋ_d + λ (x_d - x)``; case key ``gain`` = λ (1/s, default 10).
+* acceleration / torque level: ``J ddq = ẍ_d + k_d (ẋ_d - J dq) + k_p (x_d - x) - J̇ dq``;
+  keys ``kp`` (1/s², default 100, or ``gain`` when ``kp`` is absent) and ``kd``
+  (1/s, default ``2 sqrt(kp)``, critical damping of the error dynamics
+  ``ë + k_d ė + k_p e = 0``). The drift ``J̇ dq`` is subtracted here: Kim 2019 writes
+  ``J q̇`` in eq. (7)–(17) where the task acceleration ``ẍ = J q̈ + J̇ q̇`` requires
+  ``J̇ q̇``; we read it as a typo.
+
+Common keys of every task table: ``name`` (required), ``type`` (required), ``weight``
+(> 0, default 1.0, the task's weight within its level), ``activation`` (a state-driven
+activation, see :mod:`analyzer.tasks.state_activation`) and the gains above.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
+
+import casadi as ca
+import numpy as np
+
+from analyzer.errors import CaseError
+from analyzer.targets import CaseTable, Target
+from analyzer.tasks.state_activation import Activation, Singular
+
+LEVELS = ("velocity", "acceleration", "torque")
+DEFAULT_GAIN = 10.0  # λ, 1/s (velocity level)
+DEFAULT_KP = 100.0  # k_p, 1/s² (acceleration/torque levels); k_d defaults to 2 sqrt(k_p)
+COMMON_KEYS = frozenset({"name", "type", "weight", "activation", "gain", "kp", "kd"})
+
+
+@dataclass(frozen=True)
+class TaskExpressions:
+    """Symbolic rows of one task: ``lower <= A u <= upper``.
+
+    Attributes:
+        A: (m, nq) Jacobian on the command u.
+        lower, upper: (m, 1) bounds (``upper`` may be ``casadi.inf``).
+        value: (dim, 1) current task value x (for logging).
+        target: (dim, 1) current desired value x_d (for logging).
+        error: (dim, 1) x_d - x (orientation: the error vector of the control law).
+        signal: scalar driving the state-dependent activation, or None.
+    """
+
+    A: ca.SX
+    lower: ca.SX
+    upper: ca.SX
+    value: ca.SX
+    target: ca.SX
+    error: ca.SX
+    signal: ca.SX | None = None
+
+
+_STACKED = ("A", "lower", "upper", "value", "target", "error")
+
+
+def stack_expressions(parts: Sequence[TaskExpressions]) -> TaskExpressions:
+    """Rows and values of several parts of one task stacked in order (no signal)."""
+    return TaskExpressions(*(ca.vertcat(*(getattr(p, n) for p in parts)) for n in _STACKED))
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Feedback gains of a task.
+
+    Attributes:
+        gain: λ in 1/s, used at the velocity level.
+        kp: k_p in 1/s², used at the acceleration/torque levels.
+        kd: k_d in 1/s, used at the acceleration/torque levels.
+    """
+
+    gain: float = DEFAULT_GAIN
+    kp: float = DEFAULT_KP
+    kd: float = 2.0 * math.sqrt(DEFAULT_KP)
+
+    @classmethod
+    def from_table(cls, table: CaseTable, level: str) -> Gains:
+        """Gains from ``gain``/``kp``/``kd``; ``kp``/``kd`` are refused at the velocity level.
+
+        Raises:
+            CaseError: non-positive gain, or ``kp``/``kd`` given at the velocity level
+                (where they would be silently ignored).
+        """
+        check_level(level, table)
+        if level == "velocity":
+            for key in ("kp", "kd"):
+                if table.has(key):
+                    raise table.error(
+                        key, "no kp/kd at the velocity level (use gain, 1/s)", table.get(key)
+                    )
+        gain = table.number("gain", DEFAULT_GAIN, positive=True)
+        kp = table.number("kp", gain if table.has("gain") else DEFAULT_KP, positive=True)
+        kd = table.number("kd", 2.0 * math.sqrt(kp), nonnegative=True)
+        return cls(gain, kp, kd)
+
+
+def check_level(level: str, table: CaseTable | None = None) -> None:
+    """Raise CaseError (key ``level``) unless ``level`` is one of :data:`LEVELS`."""
+    if level not in LEVELS:
+        file = None if table is None else table.file
+        raise CaseError(file, "level", f"one of {list(LEVELS)}", level)
+
+
+def tracking_law(
+    level: str,
+    gains: Gains,
+    error: ca.SX,
+    velocity_ref: ca.SX | float,
+    acceleration_ref: ca.SX | float,
+    velocity: ca.SX,
+    drift: ca.SX | float | None,
+) -> ca.SX:
+    """Desired ``A u`` of a task at ``level`` (see the module docstring).
+
+    Args:
+        level: velocity | acceleration | torque.
+        gains: the task's gains.
+        error: x_d - x.
+        velocity_ref: ẋ_d (feed-forward).
+        acceleration_ref: ẍ_d (feed-forward, acceleration/torque only).
+        velocity: the current task velocity J dq (acceleration/torque only).
+        drift: J̇ dq (acceleration/torque only; None at the velocity level).
+    """
+    check_level(level)
+    if level == "velocity":
+        return velocity_ref + gains.gain * error  # Lee 2012 eq. (27) + feed-forward
+    # ẍ_d + k_d (ẋ_d - J q̇) + k_p e - J̇ q̇  (Kim 2019 eq. (7)-(8), J̇ q̇ for the typo J q̇)
+    return acceleration_ref + gains.kd * (velocity_ref - velocity) + gains.kp * error - drift
+
+
+def tracking_expressions(
+    value: ca.SX,
+    A: ca.SX,
+    drift: ca.SX | None,
+    p: ca.SX,
+    dq: ca.SX,
+    level: str,
+    gains: Gains,
+) -> TaskExpressions:
+    """Equality rows tracking the reference packed in ``p = [x_d; ẋ_d; ẍ_d]``."""
+    dim = value.shape[0]
+    x_d, v_d, a_d = p[:dim], p[dim : 2 * dim], p[2 * dim : 3 * dim]
+    error = x_d - value
+    b = tracking_law(level, gains, error, v_d, a_d, A @ dq, drift)
+    return TaskExpressions(A, b, b, value, x_d, error)
+
+
+def reference_parameters(target: Target, t: float, x0: np.ndarray) -> np.ndarray:
+    """``p = [x_d; ẋ_d; ẍ_d]`` of a target at time ``t`` (the layout of tracking_expressions)."""
+    return np.concatenate(target.reference(t, np.asarray(x0, dtype=float)))
+
+
+def manipulability_expression(A: ca.SX) -> ca.SX:
+    """``sqrt(det(A Aᵀ))`` (Kim 2019 Sec. IV-B), clipped at 0 against rounding."""
+    return ca.sqrt(ca.fmax(ca.det(A @ A.T), 0.0))
+
+
+def with_manipulability_signal(ex: TaskExpressions, activation: Activation | None) -> TaskExpressions:
+    """Frame tasks: the signal is the manipulability of their rows when they declare an
+    activation (only ``manipulability`` is allowed for them), else None (no extra work)."""
+    if activation is None:
+        return ex
+    return replace(ex, signal=manipulability_expression(ex.A))
+
+
+@dataclass(frozen=True)
+class FrameKinematics:
+    """Pose, Jacobian and drift of one frame as SX expressions of (q, dq).
+
+    Attributes:
+        position: (3, 1) origin in world coordinates (m).
+        rotation: (3, 3) frame-to-world rotation.
+        jacobian: (6, nq) [linear; angular], LOCAL_WORLD_ALIGNED.
+        drift: (6, 1) J̇ dq in the same convention, or None at the velocity level.
+    """
+
+    position: ca.SX
+    rotation: ca.SX
+    jacobian: ca.SX
+    drift: ca.SX | None
+
+    @classmethod
+    def of(cls, model: Any, frame: str, q: ca.SX, dq: ca.SX, level: str) -> FrameKinematics:
+        """Evaluate the model's frame Functions on the symbols (drift only off velocity)."""
+        pose = model.frame_pose(frame)(q)
+        drift = None if level == "velocity" else model.frame_jdot_qdot(frame)(q, dq)
+        return cls(pose[:3, 3], pose[:3, :3], model.frame_jacobian(frame)(q), drift)
+
+
+def frame_name(table: CaseTable, key: str, model: Any) -> str:
+    """Entry ``key`` of the table as a frame of the model (CaseError lists a few known)."""
+    name = table.string(key)
+    known = list(model.frame_names)
+    if name not in known:
+        shown = ", ".join(known[:8]) + (", ..." if len(known) > 8 else "")
+        raise table.error(key, f"a frame of the robot ({shown})", name)
+    return name
+
+
+def joint_index(table: CaseTable, key: str, value: Any, model: Any) -> int:
+    """A joint given by name or 0-based index, as its index in q.
+
+    Raises:
+        CaseError: unknown name or index out of range (the message lists the joints).
+    """
+    names = list(model.joint_names)
+    if isinstance(value, str) and value in names:
+        return names.index(value)
+    if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
+        return value
+    raise table.error(key, f"a joint name or index in 0..{len(names) - 1} of {names}", value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Task:
+    """Base of every task type (one subclass per file, registered in TASK_TYPES).
+
+    Attributes:
+        name: unique task name.
+        gains: feedback gains.
+        weight: weight within its level (> 0).
+        activation: state-driven activation declared in the table, or None (always on).
+        singular: singular-split request (frame tasks only), or None.
+    """
+
+    name: str
+    gains: Gains = field(default_factory=Gains)
+    weight: float = 1.0
+    activation: Activation | None = None
+    singular: Singular | None = None
+
+    keys: ClassVar[frozenset[str]] = frozenset()
+    """Case keys of this task type beyond :data:`COMMON_KEYS`."""
+    equality: ClassVar[bool] = True
+    """True when lower == upper (a property on types where it depends on the table)."""
+
+    @property
+    def dim(self) -> int:
+        """Dimension of value/target/error."""
+        raise NotImplementedError
+
+    @property
+    def rows(self) -> int:
+        """Number of rows m of A (= dim unless a type says otherwise)."""
+        return self.dim
+
+    @property
+    def n_params(self) -> int:
+        """Length of the per-step parameter vector p."""
+        return 0
+
+    def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
+        """Symbolic rows, value, target, error and signal of the task."""
+        raise NotImplementedError
+
+    def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
+        """Numbers for p at time ``t`` (s); ``x0`` is the task value at the initial state."""
+        return np.zeros(0)
+
+    def activation_value(self, signal: float) -> float:
+        """State-driven activation in [0, 1] (1.0 when the task declares none)."""
+        return 1.0 if self.activation is None else self.activation.value(signal)
+
+    @classmethod
+    def from_table(cls, table: CaseTable, model: Any, level: str) -> Task:
+        """Build the task from its (key-checked) table."""
+        raise NotImplementedError
+
+
+def common_fields(table: CaseTable, level: str) -> dict[str, Any]:
+    """``name``, ``gains`` and ``weight`` of a task table, as keyword arguments."""
+    return {
+        "name": table.string("name"),
+        "gains": Gains.from_table(table, level),
+        "weight": table.number("weight", 1.0, positive=True),
+    }

@@ -1,0 +1,95 @@
+"""Case files: every shipped case loads; bad input raises CaseError naming file and key."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from analyzer.case import list_cases, load_case, parse_case
+from analyzer.errors import CaseError
+
+ROOT = Path(__file__).resolve().parents[1]
+PLANAR = ROOT / "cases" / "planar_insertion_idv.toml"
+
+
+def base_case() -> dict:
+    return tomllib.loads(PLANAR.read_text())
+
+
+def test_every_shipped_case_loads():
+    paths = list_cases()
+    assert len(paths) >= 13
+    names = [load_case(p).name for p in paths]
+    assert len(set(names)) == len(names)
+    for p in paths:
+        assert load_case(p).name == p.stem, "a case's name key matches its file name"
+
+
+def test_case_by_name_and_defaults():
+    case = load_case("planar_insertion_idv")
+    assert case.file == PLANAR
+    assert case.robot == (ROOT / "robots" / "planar3.urdf").resolve()
+    assert case.steps == 20000
+    assert case.integrator == "euler" and case.on_failure == "hold"
+    assert case.schedule[1].stack == (("ee",), ("link2",))
+
+
+def _expect(raw: dict, key: str, tmp_path: Path) -> CaseError:
+    path = tmp_path / "bad.toml"
+    with pytest.raises(CaseError) as info:
+        parse_case(raw, path)
+    err = info.value
+    assert err.key == key
+    assert str(path) in str(err) and key in str(err)
+    return err
+
+
+@pytest.mark.parametrize(
+    ("mutate", "key"),
+    [
+        (lambda c: c.update(colour="red"), "colour"),
+        (lambda c: c.pop("dt"), "dt"),
+        (lambda c: c.update(dt=-0.001), "dt"),
+        (lambda c: c.update(dt="fast"), "dt"),
+        (lambda c: c.update(level="position"), "level"),
+        (lambda c: c.update(duration=0.0), "duration"),
+        (lambda c: c.update(robot="robots/nope.urdf"), "robot"),
+        (lambda c: c["initial"].update(q="zero"), "initial.q"),
+        (lambda c: c["initial"].update(dq=[0.0]), "initial.dq"),
+        (lambda c: c.pop("initial"), "initial"),
+        (lambda c: c["tasks"][1].update(name="ee"), "tasks[1].name"),
+        (lambda c: c["schedule"][1].update(stack=[["ee"], ["elbow"]]), "schedule[1].stack[1]"),
+        (lambda c: c["schedule"][1].update(stack="ee"), "schedule[1].stack"),
+        (lambda c: c["schedule"][1].update(duration=-1.0), "schedule[1].duration"),
+        (lambda c: c["schedule"][0].update(t=1.0), "schedule[0].t"),
+        (lambda c: c["schedule"][1].update(profile="wobbly"), "schedule[1].profile"),
+        (lambda c: c["schedule"][1].update(when=3), "schedule[1].when"),
+        (lambda c: c.update(on_failure="retry"), "on_failure"),
+    ],
+)
+def test_bad_top_level_input(mutate, key, tmp_path):
+    raw = copy.deepcopy(base_case())
+    mutate(raw)
+    _expect(raw, key, tmp_path)
+
+
+def test_overlapping_transitions_are_rejected(tmp_path):
+    raw = base_case()
+    raw["schedule"].append({"t": 4.2, "stack": [["ee"]]})
+    err = _expect(raw, "schedule[2].t", tmp_path)
+    assert "4.5" in err.expected
+
+
+def test_invalid_toml_names_the_file(tmp_path):
+    p = tmp_path / "broken.toml"
+    p.write_text("name = 'x'\nlevel = [\n")
+    with pytest.raises(CaseError, match=r"broken\.toml"):
+        load_case(p)
+
+
+def test_unknown_case_name():
+    with pytest.raises(CaseError, match="no_such_case"):
+        load_case("no_such_case")

@@ -1,0 +1,92 @@
+"""The CLI as a user calls it: one-line errors with exit 2, runs, reports, list."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def analyzer(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "analyzer.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+def write_case(tmp_path: Path, name: str, **replacements: str) -> Path:
+    """The planar IDV case, shortened to 0.2 s, renamed, with text replacements."""
+    text = (ROOT / "cases" / "planar_insertion_idv.toml").read_text()
+    text = re.sub(r"^name = .*$", f'name = "{name}"', text, flags=re.M)
+    text = re.sub(
+        r"^robot = .*$", f'robot = "{ROOT / "robots" / "planar3.urdf"}"', text, flags=re.M
+    )
+    text = re.sub(r"^duration = 10.0$", "duration = 0.2", text, flags=re.M)
+    text = text.replace("t = 4.0", "t = 0.05").replace("duration = 0.5", "duration = 0.05")
+    for old, new in replacements.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_list_shows_every_case():
+    res = analyzer("list")
+    assert res.returncode == 0
+    for p in (ROOT / "cases").glob("*.toml"):
+        assert p.stem in res.stdout
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ('level = "velocity"', 'level = "position"', "level"),
+        ('frame = "ee"', 'frame = "nose"', "tasks[0].frame"),
+        ('stack = [["ee"], ["link2"]]', 'stack = [["ee"], ["elbow"]]', "schedule[1].stack"),
+        ("dt = 0.0005", "dt = -0.0005", "dt"),
+    ],
+)
+def test_bad_case_one_line_exit_2_nothing_written(tmp_path, old, new, key):
+    case = write_case(tmp_path, "bad_case", **{old: new})
+    out = tmp_path / "out"
+    res = analyzer("run", str(case), "--out", str(out))
+    assert res.returncode == 2
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in res.stderr
+    assert str(case) in err[0] and key in err[0]
+    assert not (out / "bad_case").exists()
+
+
+def test_run_then_report_side_by_side(tmp_path):
+    a = write_case(tmp_path, "cli_idv")
+    b = write_case(
+        tmp_path,
+        "cli_abrupt",
+        **{
+            'controller = "idv"': 'controller = "null_space"',
+            'transition = "idv"': 'transition = "abrupt"',
+        },
+    )
+    out = tmp_path / "out"
+    res = analyzer("run", str(a), str(b), "--out", str(out), "--quiet", "--no-figures")
+    assert res.returncode == 0, res.stderr
+    assert "cli_idv" in res.stdout and "jump" in res.stdout.lower()
+    rep = analyzer(
+        "report", str(out / "cli_idv" / "run.mcap"), str(out / "cli_abrupt" / "run.mcap")
+    )
+    assert rep.returncode == 0, rep.stderr
+    assert "cli_idv" in rep.stdout and "cli_abrupt" in rep.stdout
+
+
+def test_report_on_missing_file_is_a_clear_error(tmp_path):
+    res = analyzer("report", str(tmp_path / "nope.mcap"))
+    assert res.returncode == 2 and "nope.mcap" in res.stderr and "Traceback" not in res.stderr

@@ -1,0 +1,343 @@
+"""Tests of analyzer.codegen: compiled == interpreted, the cache, strict C, exported packages.
+
+References are independent of the code under test: closed-form planar kinematics and a
+KKT solve written here in numpy, and Pinocchio for the robot models.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from analyzer import codegen
+from analyzer.errors import AnalyzerError, ModelError, SolverError
+
+L1, L2 = 1.0, 0.7  # link lengths of the planar 2-link test arm, m
+QP_OPTIONS = {
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-12, "eps_rel": 1e-12, "polish": True}},
+    "qpoases": {"printLevel": "none"},
+}
+STRICT_C = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
+
+
+def planar_functions() -> tuple[ca.Function, ca.Function, ca.Function]:
+    """fk (q -> p), jac (q -> J), jdqd ((q, dq) -> (J̇ dq, sparse diag(dq))) as SX Functions.
+
+    J and J̇q̇ come from CasADi's AD, so the closed forms below are an independent check.
+    """
+    q, dq = ca.SX.sym("q", 2), ca.SX.sym("dq", 2)
+    p = ca.vertcat(
+        L1 * ca.cos(q[0]) + L2 * ca.cos(q[0] + q[1]),
+        L1 * ca.sin(q[0]) + L2 * ca.sin(q[0] + q[1]),
+    )
+    J = ca.jacobian(p, q)
+    fk = ca.Function("fk", [q], [p], ["q"], ["p"])
+    jac = ca.Function("jac_p", [q], [J], ["q"], ["J"])
+    jdqd = ca.Function(
+        "jdqd", [q, dq], [ca.jtimes(J @ dq, q, dq), ca.diag(dq)], ["q", "dq"], ["a", "D"]
+    )
+    return fk, jac, jdqd
+
+
+def planar_reference(q: np.ndarray, dq: np.ndarray) -> dict[str, np.ndarray]:
+    """Closed-form p, J, J̇q̇ of the 2-link arm (numpy, written independently)."""
+    c1, s1 = np.cos(q[0]), np.sin(q[0])
+    c12, s12 = np.cos(q[0] + q[1]), np.sin(q[0] + q[1])
+    w1, w12 = dq[0], dq[0] + dq[1]
+    return {
+        "p": np.array([L1 * c1 + L2 * c12, L1 * s1 + L2 * s12]),
+        "J": np.array([[-L1 * s1 - L2 * s12, -L2 * s12], [L1 * c1 + L2 * c12, L2 * c12]]),
+        "a": np.array([-L1 * c1 * w1**2 - L2 * c12 * w12**2, -L1 * s1 * w1**2 - L2 * s12 * w12**2]),
+        "D": np.diag(dq),
+    }
+
+
+def qp_function(plugin: str) -> ca.Function:
+    """g -> x of min ½xᵀHx + gᵀx s.t. a x = 1 (bounds inactive), an MX Function."""
+    H = ca.DM([[2.0, 0.5, 0.0], [0.5, 1.5, 0.2], [0.0, 0.2, 1.0]])
+    a = ca.DM([[1.0, 1.0, 1.0]])
+    solver = ca.conic(
+        "s", plugin, {"h": H.sparsity(), "a": a.sparsity()}, QP_OPTIONS.get(plugin, {})
+    )
+    g = ca.MX.sym("g", 3)
+    x = solver(h=H, g=g, a=a, lba=1, uba=1, lbx=-10, ubx=10)["x"]
+    return ca.Function(f"qp_{plugin}", [g], [x], ["g"], ["x"])
+
+
+def kkt_solution(g: np.ndarray) -> np.ndarray:
+    """The equality-constrained QP of :func:`qp_function` solved by its KKT system."""
+    H = np.array([[2.0, 0.5, 0.0], [0.5, 1.5, 0.2], [0.0, 0.2, 1.0]])
+    a = np.ones((1, 3))
+    K = np.block([[H, a.T], [a, np.zeros((1, 1))]])
+    return np.linalg.solve(K, np.concatenate([-g, [1.0]]))[:3]
+
+
+@pytest.fixture
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A private cache folder, installed as ANALYZER_CACHE_DIR."""
+    folder = tmp_path / "cache"
+    monkeypatch.setenv(codegen.CACHE_ENV, str(folder))
+    return folder
+
+
+def libraries(folder: Path) -> dict[Path, int]:
+    """The cached libraries and their mtimes (ns)."""
+    return {p: p.stat().st_mtime_ns for p in folder.glob("*.so")}
+
+
+def test_compiled_equals_interpreted(cache: Path) -> None:
+    rng = np.random.default_rng(0)
+    for f in planar_functions():
+        compiled = codegen.compile_function(f)
+        assert compiled.name() == f.name()
+        assert compiled.name_in() == f.name_in() and compiled.name_out() == f.name_out()
+        for _ in range(20):
+            args = [rng.uniform(-3, 3, f.nnz_in(i)) for i in range(f.n_in())]
+            for want, got in zip(f.call(args), compiled.call(args), strict=True):
+                np.testing.assert_allclose(np.array(got), np.array(want), rtol=0, atol=1e-12)
+
+
+def test_second_call_and_fresh_process_reuse_the_cache(cache: Path) -> None:
+    fk = planar_functions()[0]
+    before = codegen.compile_count()
+    codegen.compile_function(fk)
+    assert codegen.compile_count() == before + 1
+    built = libraries(cache)
+    assert len(built) == 1
+    again = codegen.compile_function(fk)
+    assert codegen.compile_count() == before + 1
+    np.testing.assert_allclose(
+        np.array(again([0.3, -0.2])).ravel(),
+        planar_reference(np.array([0.3, -0.2]), np.zeros(2))["p"],
+        atol=1e-12,
+    )
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1])\n"
+        "from test_codegen import planar_functions\n"
+        "from analyzer import codegen\n"
+        "f = codegen.compile_function(planar_functions()[0])\n"
+        "print(codegen.compile_count(), float(f([0.3, -0.2])[0]))\n"
+    )
+    env = dict(os.environ, **{codegen.CACHE_ENV: str(cache)})
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(Path(__file__).parent)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    count, value = done.stdout.split()
+    assert count == "0"
+    assert float(value) == pytest.approx(L1 * np.cos(0.3) + L2 * np.cos(0.1), abs=1e-12)
+    assert libraries(cache) == built  # same files, untouched
+
+
+def test_flags_change_the_hash(cache: Path) -> None:
+    fk = planar_functions()[0]
+    before = codegen.compile_count()
+    codegen.compile_function(fk, flags=("-O1",))
+    codegen.compile_function(fk, flags=("-O0",))
+    events = codegen.compile_events()[before:]
+    assert len(events) == 2
+    assert events[0].digest != events[1].digest
+    assert "-O0" in events[1].command and "-O0" not in events[0].command
+    assert len(libraries(cache)) == 2
+
+
+def test_compile_functions_builds_one_library(tmp_path: Path) -> None:
+    functions = planar_functions()
+    before = codegen.compile_count()
+    compiled = codegen.compile_functions(functions, "planar", cache_dir=tmp_path)
+    assert codegen.compile_count() == before + 1
+    assert sorted(compiled) == sorted(f.name() for f in functions)
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    q, dq = np.array([0.4, 1.1]), np.array([-0.5, 2.0])
+    ref = planar_reference(q, dq)
+    np.testing.assert_allclose(np.array(compiled["fk"](q)).ravel(), ref["p"], atol=1e-12)
+    np.testing.assert_allclose(np.array(compiled["jac_p"](q)), ref["J"], atol=1e-12)
+    a, D = compiled["jdqd"](q, dq)
+    np.testing.assert_allclose(np.array(a).ravel(), ref["a"], atol=1e-12)
+    np.testing.assert_allclose(np.array(D), ref["D"], atol=1e-12)
+
+
+def test_duplicate_names_and_bad_library_name_raise(tmp_path: Path) -> None:
+    fk = planar_functions()[0]
+    with pytest.raises(AnalyzerError, match="repeated"):
+        codegen.compile_functions([fk, fk], "twice", cache_dir=tmp_path)
+    with pytest.raises(AnalyzerError, match="C identifier"):
+        codegen.compile_functions([fk], "not-a-name", cache_dir=tmp_path)
+
+
+def test_switch_gives_the_same_numbers(cache: Path) -> None:
+    jac = planar_functions()[1]
+    assert codegen.maybe_compile(jac, enabled=False) is jac
+    assert codegen.CodegenSettings(enabled=False).apply(jac) is jac
+    compiled = codegen.CodegenSettings(enabled=True).apply(jac)
+    assert compiled is not jac and compiled.is_a("External")
+    rng = np.random.default_rng(1)
+    for q in rng.uniform(-3, 3, (20, 2)):
+        np.testing.assert_allclose(np.array(compiled(q)), np.array(jac(q)), rtol=0, atol=1e-12)
+
+
+def test_generated_c_compiles_with_strict_warnings(tmp_path: Path) -> None:
+    """SX code and qrqp (MX, with CasADi's QP runtime) pass -Wall -Wextra -Werror."""
+    source = codegen.generate_source([*planar_functions(), qp_function("qrqp")], "strict")
+    c_file = tmp_path / "strict.c"
+    c_file.write_text(source)
+    done = subprocess.run(
+        ["gcc", *STRICT_C, "-c", str(c_file), "-o", str(tmp_path / "strict.o")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("plugin", ["qrqp", "daqp", "osqp"])
+def test_qp_solvers_compile_and_link(plugin: str, tmp_path: Path) -> None:
+    f = qp_function(plugin)
+    before = codegen.compile_count()
+    compiled = codegen.compile_function(f, cache_dir=tmp_path)
+    command = codegen.compile_events()[before].command
+    assert (f"-l{plugin}" in command) == (plugin in codegen.SOLVER_LIBRARIES)
+    for g in np.random.default_rng(2).uniform(-1, 1, (5, 3)):
+        got = np.array(compiled(g)).ravel()
+        np.testing.assert_allclose(got, np.array(f(g)).ravel(), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got, kkt_solution(g), rtol=0, atol=1e-8)
+
+
+def test_qpoases_cannot_be_generated(tmp_path: Path) -> None:
+    before = codegen.compile_count()
+    with pytest.raises(SolverError) as info:
+        codegen.compile_function(qp_function("qpoases"), cache_dir=tmp_path)
+    assert info.value.solver == "qpoases"
+    assert "cannot be code-generated" in str(info.value)
+    assert codegen.compile_count() == before
+
+
+def test_gcc_failure_raises_with_its_message(tmp_path: Path) -> None:
+    with pytest.raises(AnalyzerError, match="no-such-option-xyz") as info:
+        codegen.compile_function(
+            planar_functions()[0], cache_dir=tmp_path, flags=("-fno-such-option-xyz",)
+        )
+    assert "gcc failed" in str(info.value)
+    assert list(tmp_path.iterdir()) == []  # no library, no leftover build folder
+
+
+# --- exported packages -----------------------------------------------------------------
+
+
+def make(folder: Path) -> None:
+    """Build a package's example with its own Makefile (defaults: strict warnings)."""
+    done = subprocess.run(["make", "-C", str(folder)], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def run_example(folder: Path, *args: float | str) -> dict[tuple[str, str], np.ndarray]:
+    """Run ``example`` and parse its output into {(function, output): matrix}."""
+    done = subprocess.run(
+        [str(folder / "example"), *map(str, args)], capture_output=True, text=True, check=True
+    )
+    lines = done.stdout.splitlines()
+    out: dict[tuple[str, str], np.ndarray] = {}
+    while lines:
+        function, output, rows, cols = lines.pop(0).split()
+        values = [[float(x) for x in lines.pop(0).split()] for _ in range(int(rows))]
+        out[function, output] = np.array(values).reshape(int(rows), int(cols))
+    return out
+
+
+def test_exported_package_builds_and_evaluates(tmp_path: Path) -> None:
+    folder = codegen.export_c_package(
+        planar_functions(),
+        tmp_path / "pkg",
+        package="planar2",
+        description="A planar 2-link arm.",
+        example_args={"q": [0.2, 0.3]},
+    )
+    names = {p.name for p in folder.iterdir()}
+    assert {"planar2.c", "planar2.h", "Makefile", "main.c", "README.md"} <= names
+    make(folder)
+    q, dq = np.array([0.7, -1.2]), np.array([0.9, -0.4])
+    for given_dq, want_dq in ((True, dq), (False, np.zeros(2))):
+        args = [*q, "--", *dq] if given_dq else [*q]
+        got = run_example(folder, *args)
+        ref = planar_reference(q, want_dq)
+        assert sorted(got) == sorted([("fk", "p"), ("jac_p", "J"), ("jdqd", "a"), ("jdqd", "D")])
+        np.testing.assert_allclose(got["fk", "p"].ravel(), ref["p"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got["jac_p", "J"], ref["J"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got["jdqd", "a"].ravel(), ref["a"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got["jdqd", "D"], ref["D"], rtol=0, atol=0)
+    run = subprocess.run(
+        ["make", "-s", "-C", str(folder), "run"], capture_output=True, text=True, check=True
+    )
+    assert run.stdout.splitlines()[1] == f"{L1 * np.cos(0.2) + L2 * np.cos(0.5):.17g}"
+
+
+@pytest.mark.parametrize(
+    "args", [["0.1"], ["0.1", "0.2", "--", "1"], ["0.1", "x"], ["1", "2", "--", "3", "4", "--"]]
+)
+def test_example_rejects_a_bad_command_line(tmp_path: Path, args: list[str]) -> None:
+    folder = codegen.export_c_package(
+        planar_functions(), tmp_path, package="planar2", description="x"
+    )
+    make(folder)
+    done = subprocess.run(
+        [str(folder / "example"), *args], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 2
+    assert done.stdout == ""
+    assert "usage" in done.stderr
+
+
+def test_example_args_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(AnalyzerError, match="qq"):
+        codegen.export_c_package(
+            planar_functions(),
+            tmp_path,
+            package="p",
+            description="",
+            example_args={"qq": [0.0, 0.0]},
+        )
+    with pytest.raises(AnalyzerError, match="expected 2 numbers, got 3"):
+        codegen.export_c_package(
+            planar_functions(),
+            tmp_path,
+            package="p",
+            description="",
+            example_args={"dq": [0.0, 0.0, 1.0]},
+        )
+
+
+def test_exported_qp_package_links_daqp(tmp_path: Path) -> None:
+    folder = codegen.export_c_package(
+        [qp_function("daqp")], tmp_path, package="qp", description="An equality-constrained QP."
+    )
+    assert "-ldaqp" in (folder / "Makefile").read_text()
+    assert "solver memory" in (folder / "README.md").read_text()
+    make(folder)
+    g = np.array([0.3, -0.8, 0.1])
+    got = run_example(folder, *g)["qp_daqp", "x"].ravel()
+    np.testing.assert_allclose(got, kkt_solution(g), rtol=0, atol=1e-8)
+
+
+def test_c_tag_gives_casadi_names() -> None:
+    for frame in ("panda_link8", "tool-0", "a__b", "_ee_", "link.1"):
+        tag = codegen.c_tag(frame)
+        ca.Function(f"fk_{tag}", [ca.SX.sym("q")], [ca.SX.sym("q")])  # raises if invalid
+    assert codegen.c_tag("tool-0") == "tool_0"
+    assert codegen.c_tag("panda_link8") == "panda_link8"
+
+
+def test_resolve_robot_rejects_unknown_names(tmp_path: Path) -> None:
+    with pytest.raises(ModelError, match="no_such_robot"):
+        codegen.resolve_robot("no_such_robot")
+    urdf = tmp_path / "r.urdf"
+    urdf.write_text("<robot name='r'/>")
+    assert codegen.resolve_robot(str(urdf)) == urdf

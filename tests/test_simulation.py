@@ -1,0 +1,192 @@
+"""End-to-end runs on short cases, checked with the `mcap` reader (not our own reader)."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from analyzer.case import parse_case
+from analyzer.controllers import CONTROLLERS, StepResult
+from analyzer.errors import CaseError
+from analyzer.simulation import prepare, run_case, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def short_case(name: str, duration: float = 0.3, **changes) -> object:
+    raw = tomllib.loads((ROOT / "cases" / f"{name}.toml").read_text())
+    raw["duration"] = duration
+    for e in raw["schedule"]:
+        if e["t"] > 0:
+            e["t"] = min(e["t"], duration / 3)
+            e["duration"] = min(e.get("duration", 0.0), duration / 3)
+    raw.update(changes)
+    return parse_case(raw, ROOT / "cases" / f"{name}.toml")
+
+
+def messages(path: Path) -> dict[str, list[tuple[int, dict]]]:
+    out: dict[str, list[tuple[int, dict]]] = {}
+    with open(path, "rb") as f:
+        for _schema, channel, msg in make_reader(f).iter_messages():
+            out.setdefault(channel.topic, []).append((msg.log_time, json.loads(msg.data)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def planar_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    case = short_case("planar_insertion_idv")
+    return case, run_case(case, out, progress=False, figures=True)
+
+
+def test_run_writes_mcap_metrics_and_figures(planar_run):
+    case, res = planar_run
+    assert res.out_dir.name == case.name
+    assert res.mcap.is_file() and (res.out_dir / "metrics.json").is_file()
+    assert res.figures and all(p.stat().st_size > 0 for p in res.figures)
+    metrics = json.loads((res.out_dir / "metrics.json").read_text())
+    assert metrics["steps"] == case.steps + 1
+    assert metrics["failed_steps"]["count"] == 0
+
+
+def test_kth_messages_describe_the_same_step(planar_run):
+    case, res = planar_run
+    msgs = messages(res.mcap)
+    state, tasks, solver = (
+        msgs["/analyzer/state"],
+        msgs["/analyzer/tasks"],
+        msgs["/analyzer/solver"],
+    )
+    assert len(state) == len(tasks) == len(solver) == case.steps + 1
+    for k in (0, 1, len(state) // 2, len(state) - 1):
+        assert state[k][0] == tasks[k][0] == solver[k][0] == round(k * case.dt * 1e9)
+        assert state[k][1]["t"] == pytest.approx(k * case.dt)
+    # velocity level: q_{k+1} = q_k + dt * command_k
+    q0, q1 = np.array(state[3][1]["q"]), np.array(state[4][1]["q"])
+    assert np.allclose(q1, q0 + case.dt * np.array(state[3][1]["command"]), atol=1e-12)
+    assert {"/tf", "/scene", "/analyzer/events"} <= set(msgs)
+
+
+def test_task_messages_match_the_model(planar_run):
+    """The logged EE value is the forward kinematics of the logged q (Pinocchio)."""
+    import pinocchio as pin
+
+    case, res = planar_run
+    model = pin.buildModelFromUrdf(str(case.robot))
+    data = model.createData()
+    fid = model.getFrameId("ee")
+    msgs = messages(res.mcap)
+    for k in (0, 100, 500):
+        q = np.array(msgs["/analyzer/state"][k][1]["q"])
+        pin.framesForwardKinematics(model, data, q)
+        ee = next(t for t in msgs["/analyzer/tasks"][k][1]["tasks"] if t["name"] == "ee")
+        assert np.allclose(ee["value"], data.oMf[fid].translation[:2], atol=1e-10)
+        assert np.allclose(ee["error"], np.array(ee["target"]) - np.array(ee["value"]))
+
+
+def test_codegen_and_interpreted_give_the_same_run(tmp_path):
+    case = short_case("planar_insertion_idv", duration=0.05)
+    a = simulate(prepare(case, codegen=True), tmp_path / "a" / "run.mcap", progress=False)
+    b = simulate(prepare(case, codegen=False), tmp_path / "b" / "run.mcap", progress=False)
+    qa = [m["q"] for _, m in messages(a.mcap)["/analyzer/state"]]
+    qb = [m["q"] for _, m in messages(b.mcap)["/analyzer/state"]]
+    assert np.allclose(qa, qb, atol=1e-12, rtol=0)
+
+
+class FailingController:
+    """Test double: fails from step ``fail_from`` on, or raises a RuntimeError."""
+
+    levels: ClassVar[frozenset[str]] = frozenset({"velocity", "acceleration", "torque"})
+    transitions: ClassVar[frozenset[str]] = frozenset({"abrupt", "idv"})
+
+    def __init__(self, nq, level, transition, fail_from=5, crash=False):
+        self.nq, self.k, self.fail_from, self.crash = nq, 0, fail_from, crash
+
+    @classmethod
+    def unsupported_event(cls, old, new, transition):
+        return None
+
+    def step(self, inp):
+        self.k += 1
+        if self.k > self.fail_from:
+            if self.crash:
+                raise RuntimeError("controller crashed")
+            return StepResult(command=np.full(self.nq, np.nan), found=False, status="MAX_ITER")
+        return StepResult(command=np.full(self.nq, 0.1), qp_count=1)
+
+
+@pytest.fixture
+def failing(monkeypatch):
+    monkeypatch.setitem(CONTROLLERS, "failing", f"{__name__}:FailingController")
+
+
+def test_failed_steps_are_flagged_counted_and_held(failing, tmp_path):
+    case = short_case(
+        "planar_insertion_idv",
+        duration=0.01,
+        controller="failing",
+        controller_options={"fail_from": 5},
+    )
+    res = run_case(case, tmp_path, progress=False, figures=False)
+    msgs = messages(res.mcap)
+    solver = [m for _, m in msgs["/analyzer/solver"]]
+    assert [m["found"] for m in solver[:5]] == [True] * 5
+    assert all(not m["found"] and m["status"] == "MAX_ITER" for m in solver[5:])
+    cmds = np.array([m["command"] for _, m in msgs["/analyzer/state"]])
+    assert np.allclose(cmds[5:], 0.1), "the last good command is held"
+    assert res.metrics["failed_steps"]["count"] == len(solver) - 5
+    warnings = [m for _, m in msgs["/analyzer/events"] if m["level"] == 3]
+    assert len(warnings) == len(solver) - 5
+
+
+def test_stop_on_failure(failing, tmp_path):
+    case = short_case(
+        "planar_insertion_idv",
+        duration=0.01,
+        controller="failing",
+        on_failure="stop",
+        controller_options={"fail_from": 3},
+    )
+    res = run_case(case, tmp_path, progress=False, figures=False)
+    assert res.stopped_early and res.steps == 4
+
+
+def test_crash_leaves_a_readable_mcap(failing, tmp_path):
+    case = short_case(
+        "planar_insertion_idv",
+        duration=0.01,
+        controller="failing",
+        controller_options={"fail_from": 7, "crash": True},
+    )
+    with pytest.raises(RuntimeError, match="crashed"):
+        simulate(prepare(case), tmp_path / "run.mcap", progress=False)
+    msgs = messages(tmp_path / "run.mcap")
+    assert len(msgs["/analyzer/state"]) == 7
+    with open(tmp_path / "run.mcap", "rb") as f:
+        assert make_reader(f).get_summary() is not None
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [
+        (lambda r: r["tasks"][0].update(type="teleport"), "tasks[0].type"),
+        (lambda r: r["tasks"][0].update(frame="nose"), "tasks[0].frame"),
+        (lambda r: r["tasks"][0].update(target=[1.0, 2.0, 3.0]), "tasks[0].target"),
+        (lambda r: r.update(controller="magic"), "controller"),
+        (lambda r: r["initial"].update(q=[0.0, 0.0]), "initial.q"),
+        (lambda r: r.update(controller_options={"dampnig": 0.1}), "controller_options"),
+    ],
+)
+def test_bad_input_needing_the_model(change, key, tmp_path):
+    path = ROOT / "cases" / "planar_insertion_idv.toml"
+    raw = tomllib.loads(path.read_text())
+    change(raw)
+    with pytest.raises(CaseError) as info:
+        prepare(parse_case(raw, path))
+    assert info.value.key == key and str(path) in str(info.value)
