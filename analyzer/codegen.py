@@ -125,6 +125,23 @@ def _check_functions(functions: Sequence[ca.Function], what: str) -> tuple[ca.Fu
     return functions
 
 
+def _check_prefix(prefix: str, functions: Sequence[ca.Function]) -> None:
+    """Raise AnalyzerError if the symbol prefix can clash with a function's symbols.
+
+    CasADi names the file's internal symbols ``<prefix>_<id>`` (e.g. ``qp_daqp_work`` for
+    prefix ``qp``) and each function's API ``<f>`` and ``<f>_<suffix>`` (e.g.
+    ``qp_daqp_work`` for function ``qp_daqp``). Two such names can be equal only if
+    ``prefix == f`` or one of them starts with the other plus ``_``; that is refused.
+    """
+    for f in functions:
+        name = f.name()
+        if name == prefix or name.startswith(f"{prefix}_") or prefix.startswith(f"{name}_"):
+            raise AnalyzerError(
+                f"package/library name {prefix!r}: expected a name that is not the function "
+                f"name {name!r} and not a prefix of it or vice versa (C symbols would clash)"
+            )
+
+
 def _code_generator(
     functions: Sequence[ca.Function], name: str, *, with_header: bool
 ) -> ca.CodeGenerator:
@@ -146,10 +163,12 @@ def generate_source(functions: Sequence[ca.Function], name: str) -> str:
         The C99 source text (no header).
 
     Raises:
-        AnalyzerError: ``name`` is not a C identifier, or no/duplicate functions.
+        AnalyzerError: ``name`` is not a C identifier or clashes with a function name
+            (see :func:`_check_prefix`), or no/duplicate functions.
     """
     _check_identifier(name, "library name")
     functions = _check_functions(functions, f"library {name!r}")
+    _check_prefix(name, functions)
     return _code_generator(functions, name, with_header=False).dump()
 
 
@@ -259,7 +278,7 @@ def compile_functions(
     Args:
         functions: CasADi Functions (SX, or MX calling code-generatable plugins) with
             distinct names.
-        name: C identifier naming the library (prefix of its internal symbols).
+        name: C identifier naming the library file (its symbol prefix is ``lib<name>``).
         cache_dir: cache folder; default :func:`default_cache_dir`.
         flags: extra gcc flags (part of the cache key).
 
@@ -270,7 +289,9 @@ def compile_functions(
         SolverError: a plugin inside cannot be code-generated (e.g. qpoases).
         AnalyzerError: bad names, or gcc failed (message holds gcc's first stderr lines).
     """
-    source = generate_source(functions, name)
+    _check_identifier(name, "library name")
+    functions = tuple(functions)
+    source = generate_source(functions, f"lib{name}")  # prefix: see _check_prefix
     library = _build_library(
         source, name, Path(cache_dir) if cache_dir else default_cache_dir(), tuple(flags)
     )
@@ -478,6 +499,7 @@ def export_c_package(
     """
     _check_identifier(package, "package")
     functions = _check_functions(functions, f"package {package!r}")
+    _check_prefix(package, functions)
     example = _example_argv(_input_segments(functions), example_args)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

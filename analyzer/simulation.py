@@ -120,15 +120,15 @@ class CompiledEvaluator:
 
 
 def _compile(f: ca.Function, codegen: bool) -> ca.Function:
-    if not codegen:
-        return f
-    from analyzer.codegen import compile_function
+    from analyzer.codegen import maybe_compile
 
-    return compile_function(f)
+    return maybe_compile(f, codegen)
 
 
 def _safe_name(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name) or "case"
+    from analyzer.codegen import c_tag
+
+    return c_tag(name)
 
 
 def prepare(case: Case, *, codegen: bool = True) -> Setup:

@@ -142,7 +142,9 @@ class CaseTable:
             return default
         return as_vector(self.get(name), self.key(name), self.file, length)
 
-    def string(self, name: str, choices: Iterable[str] | None = None, default: Any = REQUIRED) -> str:
+    def string(
+        self, name: str, choices: Iterable[str] | None = None, default: Any = REQUIRED
+    ) -> str:
         """Entry ``name`` as a string (one of ``choices`` if given)."""
         value = self.get(name, default)
         if not isinstance(value, str) or not value:

@@ -9,10 +9,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from analyzer import codegen
@@ -280,16 +282,22 @@ def test_exported_package_builds_and_evaluates(tmp_path: Path) -> None:
     assert run.stdout.splitlines()[1] == f"{L1 * np.cos(0.2) + L2 * np.cos(0.5):.17g}"
 
 
+@pytest.fixture(scope="module")
+def planar_package(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The planar functions exported and built once for the command-line tests."""
+    folder = codegen.export_c_package(
+        planar_functions(), tmp_path_factory.mktemp("planar"), package="planar2", description=""
+    )
+    make(folder)
+    return folder
+
+
 @pytest.mark.parametrize(
     "args", [["0.1"], ["0.1", "0.2", "--", "1"], ["0.1", "x"], ["1", "2", "--", "3", "4", "--"]]
 )
-def test_example_rejects_a_bad_command_line(tmp_path: Path, args: list[str]) -> None:
-    folder = codegen.export_c_package(
-        planar_functions(), tmp_path, package="planar2", description="x"
-    )
-    make(folder)
+def test_example_rejects_a_bad_command_line(planar_package: Path, args: list[str]) -> None:
     done = subprocess.run(
-        [str(folder / "example"), *args], capture_output=True, text=True, check=False
+        [str(planar_package / "example"), *args], capture_output=True, text=True, check=False
     )
     assert done.returncode == 2
     assert done.stdout == ""
@@ -316,8 +324,12 @@ def test_example_args_are_checked(tmp_path: Path) -> None:
 
 
 def test_exported_qp_package_links_daqp(tmp_path: Path) -> None:
+    qp = qp_function("daqp")
+    # prefix "qp" + CasADi's internal "daqp_work" == "qp_daqp" + "_work": refused
+    with pytest.raises(AnalyzerError, match="clash"):
+        codegen.export_c_package([qp], tmp_path, package="qp", description="")
     folder = codegen.export_c_package(
-        [qp_function("daqp")], tmp_path, package="qp", description="An equality-constrained QP."
+        [qp], tmp_path, package="qpkg", description="An equality-constrained QP."
     )
     assert "-ldaqp" in (folder / "Makefile").read_text()
     assert "solver memory" in (folder / "README.md").read_text()
@@ -330,7 +342,8 @@ def test_exported_qp_package_links_daqp(tmp_path: Path) -> None:
 def test_c_tag_gives_casadi_names() -> None:
     for frame in ("panda_link8", "tool-0", "a__b", "_ee_", "link.1"):
         tag = codegen.c_tag(frame)
-        ca.Function(f"fk_{tag}", [ca.SX.sym("q")], [ca.SX.sym("q")])  # raises if invalid
+        q = ca.SX.sym("q")
+        ca.Function(f"fk_{tag}", [q], [q])  # CasADi raises on an invalid name
     assert codegen.c_tag("tool-0") == "tool_0"
     assert codegen.c_tag("panda_link8") == "panda_link8"
 
@@ -341,3 +354,131 @@ def test_resolve_robot_rejects_unknown_names(tmp_path: Path) -> None:
     urdf = tmp_path / "r.urdf"
     urdf.write_text("<robot name='r'/>")
     assert codegen.resolve_robot(str(urdf)) == urdf
+
+
+def test_concurrent_processes_share_one_library(cache: Path) -> None:
+    """Two processes missing the cache at once both succeed and leave one library."""
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[1])\n"
+        "from test_codegen import planar_functions\n"
+        "from analyzer import codegen\n"
+        "f = codegen.compile_function(planar_functions()[1])\n"
+        "print(float(f([0.3, -0.2])[1, 1]))\n"
+    )
+    env = dict(os.environ, **{codegen.CACHE_ENV: str(cache)})
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(Path(__file__).parent)],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(2)
+    ]
+    outputs = [proc.communicate()[0] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0]
+    for out in outputs:
+        assert float(out) == pytest.approx(L2 * np.cos(0.1), abs=1e-12)
+    assert len(libraries(cache)) == 1
+    assert [p for p in cache.iterdir() if p.name.startswith(".build-")] == []
+
+
+# --- robot models against Pinocchio ----------------------------------------------------
+
+
+def urdf_or_skip(robot: str) -> Path:
+    """robots/<robot>.urdf, or skip while the model room has not shipped it."""
+    path = codegen.REPO_ROOT / "robots" / f"{robot}.urdf"
+    if not path.is_file():
+        pytest.skip(f"{path} not written yet")
+    return path
+
+
+def urdf_leaves(path: Path) -> set[str]:
+    """Links that are no joint's parent, read from the URDF with ElementTree."""
+    root = ET.parse(path).getroot()
+    parents = {j.find("parent").get("link") for j in root.iter("joint")}
+    return {link.get("name") for link in root.iter("link")} - parents
+
+
+def pinocchio_reference(
+    path: Path, frames: set[str], q: np.ndarray, dq: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Every exported function's value from Pinocchio, by C function name."""
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    zero = np.zeros(model.nv)
+    pin.forwardKinematics(model, data, q, dq, zero)
+    pin.updateFramePlacements(model, data)
+    pin.computeJointJacobians(model, data, q)
+    ref: dict[str, np.ndarray] = {}
+    for frame in frames:
+        fid = model.getFrameId(frame)
+        tag = codegen.c_tag(frame)
+        ref[f"fk_{tag}"] = data.oMf[fid].homogeneous
+        ref[f"jac_{tag}"] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        ref[f"jdqd_{tag}"] = np.concatenate([acc.linear, acc.angular])[:, None]
+    M = pin.crba(model, data, q)
+    ref["mass_matrix"] = np.triu(M) + np.triu(M, 1).T
+    ref["bias_forces"] = pin.rnea(model, data, q, dq, zero)[:, None]
+    ref["gravity"] = pin.computeGeneralizedGravity(model, data, q)[:, None]
+    return ref
+
+
+@pytest.mark.parametrize("robot", ["planar3", "panda"])
+def test_model_package_matches_pinocchio(robot: str, tmp_path: Path) -> None:
+    """`analyzer codegen ROBOT --out DIR` + make + ./example == Pinocchio (1e-9)."""
+    path = urdf_or_skip(robot)
+    out = tmp_path / robot
+    assert codegen.codegen_main([robot, "--out", str(out)]) == 0
+    make(out)
+    frames = urdf_leaves(path)
+    model = pin.buildModelFromUrdf(str(path))
+    rng = np.random.default_rng(3)
+    lower = np.maximum(model.lowerPositionLimit, -np.pi)
+    upper = np.minimum(model.upperPositionLimit, np.pi)
+    for _ in range(2):
+        q = rng.uniform(lower, upper)
+        dq = rng.uniform(-1.0, 1.0, model.nv)
+        got = {function: value for (function, _), value in run_example(out, *q, "--", *dq).items()}
+        ref = pinocchio_reference(path, frames, q, dq)
+        assert sorted(got) == sorted(ref)
+        for name, want in ref.items():
+            np.testing.assert_allclose(got[name], want, rtol=0, atol=1e-9, err_msg=name)
+
+
+def test_model_package_frames_option(tmp_path: Path) -> None:
+    path = urdf_or_skip("planar3")
+    assert codegen.codegen_main([str(path), "--out", str(tmp_path), "--frames", "link1"]) == 0
+    header = (tmp_path / "planar3.h").read_text()
+    for name in ("fk_link1", "jac_link1", "jdqd_link1", "mass_matrix", "bias_forces", "gravity"):
+        assert f"int {name}(const casadi_real** arg" in header
+    assert "fk_ee" not in header
+    with pytest.raises(ModelError, match="nope"):
+        codegen.codegen_main(["planar3", "--out", str(tmp_path / "x"), "--frames", "nope"])
+
+
+def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path / "here"))
+    assert codegen.default_cache_dir() == tmp_path / "here"
+    monkeypatch.delenv(codegen.CACHE_ENV)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert codegen.default_cache_dir() == tmp_path / ".cache" / "analyzer"
+
+
+def test_model_functions_compile_to_the_same_numbers(tmp_path: Path) -> None:
+    """The runner's use: RobotModel Functions in one library, compiled == interpreted."""
+    from analyzer.model import RobotModel
+
+    model = RobotModel.from_urdf(urdf_or_skip("planar3"))
+    functions = codegen.model_functions(model, ["ee"])
+    compiled = codegen.compile_functions(functions, "planar3", cache_dir=tmp_path)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        q, dq = rng.uniform(-2, 2, model.nq), rng.uniform(-2, 2, model.nq)
+        for f in functions:
+            args = [q, dq][: f.n_in()]
+            np.testing.assert_allclose(
+                np.array(compiled[f.name()](*args)), np.array(f(*args)), rtol=0, atol=1e-12
+            )

@@ -74,6 +74,19 @@ def idv_solve(problem: StackProblem, nq: int, options: PinvOptions) -> IDVSoluti
       identity fails, so h = 0 tasks are then kept and recursed like partial ones.) The
       identity holds up to the singular-value cutoff ``rcond``.
 
+    **Identity** (found while testing; it makes Lee's Appendix I equivalence hold with
+    priorities too): with damping 0, ``Q`` is affine in each ``h_i`` separately (``x_i^i``
+    is affine in h_i, ``Q(R \\ {i})`` does not depend on h_i, and the cascade is linear in
+    the targets; induction on |R|), and at the vertices h ∈ {0, 1}^n it is the classical
+    cascade of the tasks with h = 1 (the two shortcuts above). A multi-affine function is
+    the multilinear interpolation of its vertex values, so
+    ``Q = sum_P prod_{i in P} h_i prod_{i not in P} (1 - h_i) dq_prio(P)``: the blend of
+    the classical solutions over activation patterns (eq. (I.7) with J_P^+ replaced by the
+    prioritized inverse). Consequently, with a single partially active task, IDV is exactly
+    the linear blend of the solutions without and with it (a lone insertion/removal gives
+    the same command as the ``linear`` controller). ``tests/test_idv.py`` checks the identity
+    against a brute-force blend; the implementation keeps the paper's intermediate values.
+
     **Cost.** The sub-problems are ``F ∪ A`` for ``A ⊆ P`` (F: tasks with h = 1, P: the
     partially active ones — plus the h = 0 ones when λ > 0), memoised by ``A``; so
     ``2^p`` cascades for ``p = |P|`` (``2^p - 1`` if F is empty: Q(∅) costs nothing), each of

@@ -55,7 +55,10 @@ class LinearBlendController:
     with ``h = 0`` are left out and tasks with ``h = 1`` kept (their other terms have weight
     exactly 0). **Cost**: ``2^p`` cascades per stack for ``p`` partially active tasks (each a
     prioritized pseudo-inverse cascade, memoised so a restricted stack is solved once), so
-    at most ``2 · 2^p`` per step during a schedule event and ``2^p`` outside.
+    at most ``2 · 2^p`` per step during a schedule event and ``2^p`` outside. With damping 0
+    this blend equals IDV's command for the same activations (see the identity in
+    :func:`analyzer.controllers.idv.idv_solve`); the two controllers differ when several
+    tasks are inserted/removed by one event (IDV blends each task, this one the stacks).
 
     ``level_commands[k]`` (for level k of ``inp.new``) blends the two controllers truncated
     to the tasks of the new levels ``<= k``: the new cascade's own cumulative solution after

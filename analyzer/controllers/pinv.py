@@ -4,7 +4,7 @@ Three groups of small pure functions, used by ``null_space``, ``linear``, ``idv`
 ``continuous_inverse``:
 
 1. Linear algebra: the damped pseudo-inverse ``A^T (A A^T + λ² I)^-1`` computed from one SVD
-   (:func:`damped_pinv`, :func:`plain_inverse`) and the prioritized cascade of
+   (:func:`damped_pinv`, :func:`pinv_pair`) and the prioritized cascade of
    Siciliano–Slotine (Lee 2012 eq. (14)–(16), (23)–(25)) in its recursive form
    (:func:`cascade`).
 2. Stacks during a schedule event: the union of the old and new stacks
@@ -117,23 +117,6 @@ def _number(value: Any, key: str, controller: str) -> float:
 # --------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class LevelInverse:
-    """Generalised inverses of one level's projected Jacobian ``A = J_k N_{k-1}``.
-
-    Attributes:
-        damped: (nq, m) the inverse that maps the level's residual to the correction of dq
-            (damped when ``damping > 0``).
-        exact: (nq, m) the inverse used for the null-space update ``N_k = N_{k-1} - exact A``
-            (undamped, so that ``N_k`` stays an orthogonal projector, Chiaverini 1997).
-        solves: number of SVD-based pseudo-inverses computed.
-    """
-
-    damped: np.ndarray
-    exact: np.ndarray
-    solves: int
-
-
 def pinv_pair(
     A: np.ndarray, damping: float, rcond: float, scale: float | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -189,21 +172,6 @@ def damped_pinv(
     return pinv_pair(np.asarray(A, dtype=float), damping, rcond, scale)[0]
 
 
-def plain_inverse(
-    A: np.ndarray, level: CascadeLevel, options: PinvOptions, scale: float
-) -> LevelInverse:
-    """The level inverse of classical prioritized IK: one (damped) pseudo-inverse of A.
-
-    Args:
-        A: (m, nq) projected Jacobian ``J_k N_{k-1}`` of the level.
-        level: the level (unused: every task of a classical level is fully active).
-        options: damping and cutoff.
-        scale: cutoff reference (Frobenius norm of the unprojected rows).
-    """
-    damped, exact = pinv_pair(A, options.damping, options.rcond, scale)
-    return LevelInverse(damped, exact, 1)
-
-
 # --------------------------------------------------------------------------------------
 # Prioritized cascade
 # --------------------------------------------------------------------------------------
@@ -211,35 +179,56 @@ def plain_inverse(
 
 @dataclass(frozen=True)
 class CascadeLevel:
-    """One priority level, its tasks stacked.
+    """One priority level, its tasks stacked (eq. (4)).
 
     Attributes:
         names: task names of the level, in row order.
-        blocks: (m_i, nq) Jacobian of each task.
-        targets: (m_i,) desired task velocity of each task (Lee's ẋ_i, or the intermediate
-            value ẋ_i^i for IDV).
-        h: activation of each task in [0, 1] (used by the continuous inverse only).
+        A: (sum m_i, nq) stacked Jacobian J_k.
+        target: (sum m_i,) stacked desired task velocity (Lee's ẋ_k, or the intermediate
+            values ẋ_k^i for IDV).
+        sizes: number of rows of each task.
+        h: activation of each task in [0, 1] (read by the continuous inverse only).
     """
 
     names: tuple[str, ...]
-    blocks: tuple[np.ndarray, ...]
-    targets: tuple[np.ndarray, ...]
+    A: np.ndarray
+    target: np.ndarray
+    sizes: tuple[int, ...]
     h: tuple[float, ...]
 
-    @property
-    def A(self) -> np.ndarray:
-        """Stacked Jacobian of the level, (sum m_i, nq)."""
-        return np.vstack(self.blocks)
 
-    @property
-    def target(self) -> np.ndarray:
-        """Stacked desired velocity, (sum m_i,)."""
-        return np.concatenate(self.targets)
+@dataclass(frozen=True)
+class LevelInverse:
+    """Generalised inverses of one level's projected Jacobian ``A = J_k N_{k-1}``.
 
-    @property
-    def sizes(self) -> tuple[int, ...]:
-        """Row count of each task."""
-        return tuple(int(b.shape[0]) for b in self.blocks)
+    Attributes:
+        damped: (nq, m) inverse mapping the level's residual to the correction of dq
+            (damped when ``damping > 0``).
+        exact: (nq, m) undamped inverse used in the projector update ``N_k = N_{k-1} - exact A``.
+        solves: number of SVD-based pseudo-inverses computed.
+    """
+
+    damped: np.ndarray
+    exact: np.ndarray
+    solves: int
+
+
+LevelInverseFn = Callable[[np.ndarray, CascadeLevel, PinvOptions, float], LevelInverse]
+
+
+def plain_inverse(
+    A: np.ndarray, level: CascadeLevel, options: PinvOptions, scale: float
+) -> LevelInverse:
+    """The level inverse of classical prioritized IK: one (damped) pseudo-inverse of A.
+
+    Args:
+        A: (m, nq) projected Jacobian ``J_k N_{k-1}``.
+        level: the level (unused: classical levels are fully active).
+        options: damping and cutoff.
+        scale: cutoff reference (Frobenius norm of the unprojected rows).
+    """
+    damped, exact = pinv_pair(A, options.damping, options.rcond, scale)
+    return LevelInverse(damped, exact, 1)
 
 
 @dataclass(frozen=True)
@@ -255,9 +244,6 @@ class CascadeResult:
     command: np.ndarray
     level_commands: tuple[np.ndarray, ...]
     solves: int
-
-
-LevelInverseFn = Callable[[np.ndarray, CascadeLevel, PinvOptions, float], LevelInverse]
 
 
 def cascade(
@@ -286,8 +272,8 @@ def cascade(
             still yields an entry in ``level_commands`` (so indices match the stack).
         nq: number of joints.
         options: damping and cutoff.
-        level_inverse: the inverse of a level's projected Jacobian; :func:`plain_inverse`
-            for classical IK, the continuous inverse for ``continuous_inverse``.
+        level_inverse: inverse of a level's projected Jacobian: :func:`plain_inverse` for
+            classical IK, the continuous inverse for ``continuous_inverse``.
 
     Returns:
         The command, the cumulative command after every level and the SVD count.
@@ -297,7 +283,7 @@ def cascade(
     after: list[np.ndarray] = []
     solves = 0
     for level in levels:
-        if level is not None and level.blocks and sum(level.sizes) > 0:
+        if level is not None and level.A.shape[0] > 0:
             J = level.A
             A = J @ N
             inv = level_inverse(A, level, options, float(np.linalg.norm(J)))
@@ -484,8 +470,9 @@ class StackProblem:
             out.append(
                 CascadeLevel(
                     names,
-                    tuple(self.J[n] for n in names),
-                    tuple(goal[n] for n in names),
+                    np.vstack([self.J[n] for n in names]),
+                    np.concatenate([goal[n] for n in names]),
+                    tuple(int(self.J[n].shape[0]) for n in names),
                     tuple(self.h[n] for n in names),
                 )
                 if names

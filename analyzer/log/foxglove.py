@@ -131,7 +131,7 @@ def frame_transforms_msg(
     return {"transforms": transforms}
 
 
-def entity(id: str, frame_id: str, **fields: Any) -> dict[str, Any]:
+def entity(entity_id: str, frame_id: str, **fields: Any) -> dict[str, Any]:
     """A complete ``foxglove.SceneEntity``: ``fields`` over the defaults.
 
     Defaults: timestamp 0, lifetime 0 (forever), ``frame_locked`` true, no metadata,
@@ -140,7 +140,7 @@ def entity(id: str, frame_id: str, **fields: Any) -> dict[str, Any]:
     out: dict[str, Any] = {
         "timestamp": time_msg(0),
         "frame_id": frame_id,
-        "id": id,
+        "id": entity_id,
         "lifetime": {"sec": 0, "nsec": 0},
         "frame_locked": True,
         "metadata": [],
@@ -148,7 +148,7 @@ def entity(id: str, frame_id: str, **fields: Any) -> dict[str, Any]:
     }
     unknown = set(fields) - set(out)
     if unknown:
-        raise ValueError(f"scene entity {id!r}: unknown fields {sorted(unknown)}")
+        raise ValueError(f"scene entity {entity_id!r}: unknown fields {sorted(unknown)}")
     out.update(fields)
     if isinstance(out["metadata"], Mapping):
         out["metadata"] = [{"key": str(k), "value": str(v)} for k, v in out["metadata"].items()]
@@ -306,36 +306,31 @@ def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> dict[str, Any]:
 def obstacle_entity(geometry: Any) -> dict[str, Any]:
     """Scene entity (translucent red by default) of an obstacle, in the world frame.
 
-    ``geometry`` is a mapping or an object with ``name`` (entity id ``obstacle/<name>``),
-    ``radius`` (m) and either ``center`` (3,) for a sphere, or ``p0`` and ``p1`` (3,) for a
-    capsule (drawn as a cylinder p0-p1 plus end spheres; Foxglove has no capsule
-    primitive); optional ``rgba``.
+    ``geometry`` is a mapping or an object as returned by the obstacle task's
+    ``obstacle_geometry()``: ``name`` (entity id ``obstacle/<name>``), ``radius`` (m),
+    ``center`` (3,) in m and, for a capsule, ``center_end`` (3,): drawn as a cylinder
+    between the two centers plus end spheres (Foxglove has no capsule primitive); optional
+    ``rgba``. The ``kind`` key, if any, is implied by ``center_end`` and not read.
 
     Raises:
-        ValueError: neither ``center`` nor ``p0``/``p1`` given, or no positive radius.
+        ValueError: no ``center`` or no positive radius.
     """
     name = str(_get(geometry, "name", "obstacle"))
     radius = float(_get(geometry, "radius", 0.0))
     rgba = _get(geometry, "rgba", None) or OBSTACLE_RGBA
+    center, center_end = _get(geometry, "center"), _get(geometry, "center_end")
     if not radius > 0.0:
         raise ValueError(f"obstacle {name!r}: expected a positive 'radius', got {radius!r}")
-    center, p0, p1 = (_get(geometry, k) for k in ("center", "p0", "p1"))
-    ident = np.eye(4)
-    if center is not None:
-        ident[:3, 3] = np.asarray(center, dtype=float)
-        return entity(
-            f"obstacle/{name}", WORLD_FRAME, spheres=[sphere(pose_msg(ident), radius, rgba)]
-        )
-    if p0 is None or p1 is None:
-        raise ValueError(
-            f"obstacle {name!r}: expected 'center' (sphere) or 'p0' and 'p1' (capsule)"
-        )
-    a, b = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
+    if center is None:
+        raise ValueError(f"obstacle {name!r}: expected a 'center' (3 numbers, m)")
+    ends = [np.asarray(c, dtype=float) for c in (center, center_end) if c is not None]
     spheres = []
-    for p in (a, b):
+    for p in ends:
         T = np.eye(4)
         T[:3, 3] = p
         spheres.append(sphere(pose_msg(T), radius, rgba))
-    length = float(np.linalg.norm(b - a))
-    cylinders = [cylinder(_axis_pose(a, b), radius, length, rgba)] if length > 0 else []
+    cylinders = []
+    if len(ends) == 2 and np.linalg.norm(ends[1] - ends[0]) > 0.0:
+        length = float(np.linalg.norm(ends[1] - ends[0]))
+        cylinders.append(cylinder(_axis_pose(ends[0], ends[1]), radius, length, rgba))
     return entity(f"obstacle/{name}", WORLD_FRAME, spheres=spheres, cylinders=cylinders)

@@ -146,7 +146,8 @@ def _indexed(path: Path) -> _Records | None:
         if summary is None or not summary.chunk_indexes:
             return None
         msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in TOPICS}
-        for _, channel, message in reader.iter_messages(topics=list(topics)):
+        # file order (no heap merge): messages are keyed by log time afterwards
+        for _, channel, message in reader.iter_messages(topics=list(topics), log_time_order=False):
             msgs[topics[channel.topic]].append((message.log_time, _decode(message)))
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         atts = [a.name for a in reader.iter_attachments()]
@@ -183,8 +184,6 @@ def _scan(path: Path) -> _Records:
                 atts.append(record.name)
             elif isinstance(record, Schema):
                 continue
-    for v in msgs.values():
-        v.sort(key=lambda m: m[0])
     return _Records(msgs, meta, atts, False)
 
 
@@ -250,6 +249,8 @@ def read_run(path: Path) -> RunData:
         rec = _indexed(path) or _scan(path)
     except InvalidMagic:
         raise AnalyzerError(f"{path}: expected an MCAP file (bad magic bytes)") from None
+    for v in rec.messages.values():
+        v.sort(key=lambda m: m[0])  # stable: equal times keep their file order
     by_time = {k: dict(rec.messages[k]) for k in ("state", "tasks", "solver")}
     times = sorted(set(by_time["state"]) & set(by_time["tasks"]) & set(by_time["solver"]))
     state = [by_time["state"][ns] for ns in times]

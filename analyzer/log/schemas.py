@@ -79,7 +79,7 @@ def _enum(title: str, description: str, names: dict[str, int]) -> Schema:
 
 def time_schema(description: str) -> Schema:
     """Foxglove ``time``: non-negative seconds and nanoseconds."""
-    schema = _obj(
+    return _obj(
         "time",
         description,
         {
@@ -87,7 +87,6 @@ def time_schema(description: str) -> Schema:
             "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
         },
     )
-    return schema
 
 
 def duration_schema(description: str) -> Schema:

@@ -121,15 +121,26 @@ def to_ns(t: float) -> int:
     return round(t * 1e9)
 
 
+def _metadata_default(obj: Any) -> Any:
+    """Like :func:`_json_default`, but any other object (a TOML date, a Path) -> str."""
+    try:
+        return _json_default(obj)
+    except TypeError:
+        return str(obj)
+
+
 def metadata_value(value: Any) -> str:
-    """One ``analyzer.case`` metadata value as a string (see the module decisions)."""
+    """One ``analyzer.case`` metadata value as a string (see the module decisions).
+
+    Objects JSON cannot represent (dates, paths) are stored as their ``str``.
+    """
     if isinstance(value, str):
         try:
             json.loads(value)
         except ValueError:
             return value
         return json.dumps(value)
-    return json.dumps(value, default=_json_default)
+    return json.dumps(value, default=_metadata_default)
 
 
 def _version(dist: str) -> str:

@@ -36,6 +36,17 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 """Gravity acceleration in the world frame, m/s^2 (Pinocchio's default)."""
 
 
+def _function_name(text: str) -> str:
+    """A valid CasADi Function name made from ``text``.
+
+    CasADi accepts ASCII letters, digits and single ``_``, starting with a letter: other
+    characters become ``_``, runs of ``_`` collapse, leading ``_`` go, and a name that does
+    not start with a letter gets the prefix ``f_``.
+    """
+    name = re.sub(r"_+", "_", re.sub(r"\W", "_", text, flags=re.ASCII)).strip("_")
+    return name if name[:1].isalpha() and name[:1].isascii() else f"f_{name}"
+
+
 def _readonly(values: list[float]) -> np.ndarray:
     a = np.array(values, dtype=float)
     a.setflags(write=False)
@@ -74,7 +85,6 @@ class RobotModel:
         self.frame_names = self.link_names
         self.visuals: tuple[Visual, ...] = tuple(v for link in robot.links for v in link.visuals)
         self._frames = {f.name: f for f in tree.frames}
-        self._prefix = re.sub(r"\W", "_", self.name)
         self._cache: dict[tuple[str, ...], ca.Function] = {}
         self._q = ca.SX.sym("q", self.nq)
         self._dq = ca.SX.sym("dq", self.nq)
@@ -156,7 +166,7 @@ class RobotModel:
 
     def gravity(self) -> ca.Function:
         """``f(q) -> (nq,)`` generalized gravity g(q) (N m or N; gravity -9.81 m/s^2 z)."""
-        zero = ca.SX.zeros(self.nq)
+        zero = ca.SX.zeros(self.nq)  # dq = 0 (and q̈ = 0) in the RNEA
         return self._cached(
             ("gravity",),
             lambda: self._function("gravity", [self._q], [self._rnea(zero, gravity=True)], "g"),
@@ -182,10 +192,12 @@ class RobotModel:
             self._cache[key] = build()
         return self._cache[key]
 
-    def _function(self, name: str, inputs: list[ca.SX], outputs: list[ca.SX], out: str):
+    def _function(
+        self, name: str, inputs: list[ca.SX], outputs: list[ca.SX], out: str
+    ) -> ca.Function:
         """A named CasADi Function with input names ``q``/``dq`` and one output."""
         names = ["q", "dq"][: len(inputs)]
-        ident = re.sub(r"\W", "_", f"{self._prefix}_{name}")
+        ident = _function_name(f"{self.name}_{name}")
         return ca.Function(ident, inputs, outputs, names, [out])
 
     def _joint_placement(self, i: int) -> sp.Placement:
@@ -227,9 +239,13 @@ class RobotModel:
         v: list[ca.SX] = []
         a: list[ca.SX] = []
         for i, joint in enumerate(self._tree.joints):
-            v_parent, a_parent = (zero, base_acc) if joint.parent == WORLD else (
-                v[joint.parent],
-                a[joint.parent],
+            v_parent, a_parent = (
+                (zero, base_acc)
+                if joint.parent == WORLD
+                else (
+                    v[joint.parent],
+                    a[joint.parent],
+                )
             )
             vJ = self._S[i] * dq[i]
             v.append(sp.act_inv_motion(self._local[i], v_parent) + vJ)
@@ -260,8 +276,8 @@ class RobotModel:
         joints = self._tree.joints
         f = []
         for i, joint in enumerate(joints):
-            I = sp.constant(joint.inertia)
-            f.append(ca.mtimes(I, a[i]) + sp.cross_force(v[i], ca.mtimes(I, v[i])))
+            inertia = sp.constant(joint.inertia)
+            f.append(ca.mtimes(inertia, a[i]) + sp.cross_force(v[i], ca.mtimes(inertia, v[i])))
         tau = [ca.SX(0)] * self.nq
         for i in reversed(range(self.nq)):
             tau[i] = ca.dot(self._S[i], f[i])

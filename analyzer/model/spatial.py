@@ -130,13 +130,6 @@ def cross(a: ca.SX, b: ca.SX) -> ca.SX:
     )
 
 
-def act_motion(M: Placement, m: ca.SX) -> ca.SX:
-    """Motion ``m`` of frame ``b`` expressed in frame ``a`` (``M = aMb``)."""
-    R, p = M
-    w = ca.mtimes(R, m[3:])
-    return ca.vertcat(ca.mtimes(R, m[:3]) + cross(p, w), w)
-
-
 def act_inv_motion(M: Placement, m: ca.SX) -> ca.SX:
     """Motion ``m`` of frame ``a`` expressed in frame ``b`` (``M = aMb``)."""
     R, p = M

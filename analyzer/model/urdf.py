@@ -194,8 +194,11 @@ def _check_tree(path: Path, links: list[str], joints: tuple[UrdfJoint, ...]) -> 
     lost = [link for link in links if link not in reached]
     if lost:
         cycle = _cycle_through(lost[0], parent_joint)
+        why = "no link is without a parent, so there is no root link and " if not roots else ""
         raise ModelError(
-            path, "joints " + ", ".join(map(repr, cycle)), "a tree (these joints form a cycle)"
+            path,
+            "joints " + ", ".join(map(repr, cycle)),
+            f"a tree ({why}these joints form a cycle)",
         )
     return roots[0]
 
@@ -263,7 +266,7 @@ class _Context:
         text = elem.get(name)
         if text is None:
             if default is None:
-                raise self.error(f"{where} {name}", f"a '{name}' attribute (a number)")
+                raise self.error(f"{where} {name}", f"the '{name}' attribute (a number)")
             return default
         try:
             value = float(text)

@@ -169,7 +169,9 @@ def manipulability_expression(A: ca.SX) -> ca.SX:
     return ca.sqrt(ca.fmax(ca.det(A @ A.T), 0.0))
 
 
-def with_manipulability_signal(ex: TaskExpressions, activation: Activation | None) -> TaskExpressions:
+def with_manipulability_signal(
+    ex: TaskExpressions, activation: Activation | None
+) -> TaskExpressions:
     """Frame tasks: the signal is the manipulability of their rows when they declare an
     activation (only ``manipulability`` is allowed for them), else None (no extra work)."""
     if activation is None:

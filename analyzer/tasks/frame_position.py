@@ -42,10 +42,14 @@ def position_part(
     return tracking_expressions(kin.position[sel], kin.jacobian[sel, :], drift, p, dq, level, gains)
 
 
-def parse_position_target(table: CaseTable, dim: int) -> Target:
-    """The required ``target`` of a position task of dimension ``dim``."""
+def parse_position_target(table: CaseTable, dim: int, axes_hint: bool = True) -> Target:
+    """The required ``target`` of a position task of dimension ``dim``.
+
+    With ``axes_hint``, a 2-element list target without ``axes`` gets an error telling to
+    set ``axes = "xy"`` (the default axes are "xyz", never guessed from the robot).
+    """
     raw = table.get("target")
-    if dim == 3 and not table.has("axes") and isinstance(raw, list) and len(raw) == 2:
+    if axes_hint and dim == 3 and not table.has("axes") and isinstance(raw, list) and len(raw) == 2:
         raise table.error("target", 'a list of 3 numbers (x, y, z), or set axes = "xy"', raw)
     return target_from_value(raw, table.key("target"), table.file, dim)
 

@@ -1,0 +1,60 @@
+"""Metrics of a logged run: pure functions of the arrays of :class:`analyzer.log.RunData`.
+
+Add a metric by writing a function in one of the modules and a line in
+:func:`compute_metrics`. Every value is JSON-serialisable (non-finite numbers -> None).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from analyzer.metrics.continuity import (
+    MARGIN_S,
+    EventWindow,
+    command_jumps,
+    continuity_metrics,
+    event_windows,
+    schedule_events,
+)
+from analyzer.metrics.failures import failed_steps
+from analyzer.metrics.priority import priority_violation, schedule_in_progress
+from analyzer.metrics.timing import timing_metrics
+
+
+def compute_metrics(run: Any) -> dict[str, Any]:
+    """Every metric of a run (see each module for the definitions).
+
+    Args:
+        run: an :class:`analyzer.log.RunData`.
+
+    Returns:
+        ``name, control_level, steps, duration_s, failed_steps, continuity,
+        priority_violation, timing``.
+    """
+    t = run.t
+    windows = event_windows(run)
+    in_event = schedule_in_progress(t, schedule_events(run.case, run.path))
+    return {
+        "name": run.name,
+        "control_level": run.control_level,
+        "steps": int(run.steps),
+        "duration_s": float(t[-1] - t[0]) if run.steps else 0.0,
+        "failed_steps": failed_steps(t, run.found),
+        "continuity": continuity_metrics(t, run.command, run.qp_count, windows),
+        "priority_violation": priority_violation(run.tasks, in_event),
+        "timing": timing_metrics(run.step_time_s, run.qp_count),
+    }
+
+
+__all__ = [
+    "MARGIN_S",
+    "EventWindow",
+    "command_jumps",
+    "compute_metrics",
+    "continuity_metrics",
+    "event_windows",
+    "failed_steps",
+    "priority_violation",
+    "schedule_events",
+    "timing_metrics",
+]

@@ -1,0 +1,219 @@
+"""PNG figures of one run (matplotlib, Agg, no pyplot global state).
+
+Every time plot marks the event windows of :func:`analyzer.metrics.event_windows`: a
+vertical line at each event start and a shaded band over the window (event + margin).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from analyzer.metrics import EventWindow, event_windows
+
+COMMAND_UNITS = {
+    "velocity": r"$\dot q$ [rad/s]",
+    "acceleration": r"$\ddot q$ [rad/s$^2$]",
+    "torque": r"$\tau$ [N m]",
+}
+"""Axis label of the logged command by control level (see controllers.base)."""
+
+FIGSIZE = (8.0, 4.5)  # inches
+DPI = 120
+LOG_SCALE_DECADES = 2.0  # error plots switch to a log scale beyond this range
+EVENT_COLOR = "0.35"  # grey
+
+
+def _figure(title: str, size: tuple[float, float] = FIGSIZE) -> tuple[Figure, Axes]:
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, format="png")
+    return path
+
+
+def _mark_events(ax: Axes, windows: list[EventWindow]) -> None:
+    """Vertical line at each event start, shaded band over each window (grey, so no
+    curve of the default color cycle is confused with them)."""
+    for i, w in enumerate(windows):
+        ax.axvspan(w.t, w.window_end, color=EVENT_COLOR, alpha=0.12, lw=0)
+        ax.axvline(w.t, color=EVENT_COLOR, lw=1.0, ls="--", label="event" if i == 0 else None)
+
+
+def _mark_failures(ax: Axes, run: Any) -> int:
+    """Red ticks on the time axis at the failed steps; returns how many legend entries."""
+    bad = ~np.asarray(run.found, dtype=bool)
+    if not bad.any():
+        return 0
+    ax.plot(
+        run.t[bad],
+        np.zeros(int(bad.sum())),
+        "|",
+        color="red",
+        ms=12,
+        mew=1.5,
+        transform=ax.get_xaxis_transform(),
+        label="failed step",
+    )
+    return 1
+
+
+def _legend(ax: Axes, n: int) -> None:
+    if n:
+        ax.legend(loc="best", fontsize="small", ncol=1 + n // 8)
+
+
+def _time_plot(
+    run: Any,
+    windows: list[EventWindow],
+    title: str,
+    ylabel: str,
+    curves: list[tuple[str, np.ndarray]],
+    path: Path,
+    *,
+    log_y: bool = False,
+    failures: bool = False,
+) -> Path:
+    fig, ax = _figure(f"{run.name}: {title}")
+    for label, y in curves:
+        ax.plot(run.t, y, lw=1.2, label=label)
+    _mark_events(ax, windows)
+    n_fail = _mark_failures(ax, run) if failures else 0
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    _legend(ax, len(curves) + bool(windows) + n_fail)
+    return _save(fig, path)
+
+
+def _wants_log(curves: list[tuple[str, np.ndarray]]) -> bool:
+    """True when the positive values span more than :data:`LOG_SCALE_DECADES` decades."""
+    values = np.concatenate([y[np.isfinite(y) & (y > 0)] for _, y in curves] or [np.zeros(0)])
+    if values.size < 2:
+        return False
+    return bool(np.log10(values.max() / values.min()) > LOG_SCALE_DECADES)
+
+
+def _joints(run: Any, windows: list[EventWindow], path: Path) -> Path:
+    curves = [(f"q[{i}]", run.q[:, i]) for i in range(run.q.shape[1])]
+    return _time_plot(run, windows, "joint positions", "q [rad or m]", curves, path)
+
+
+def _command(run: Any, windows: list[EventWindow], path: Path) -> Path:
+    curves = [(f"u[{i}]", run.command[:, i]) for i in range(run.command.shape[1])]
+    ylabel = COMMAND_UNITS.get(run.control_level, "command")
+    return _time_plot(run, windows, "command", ylabel, curves, path, failures=True)
+
+
+def _activation(run: Any, windows: list[EventWindow], path: Path) -> Path:
+    curves = [(name, s.activation) for name, s in run.tasks.items()]
+    return _time_plot(run, windows, "task activation", "activation [-]", curves, path)
+
+
+def _errors(run: Any, windows: list[EventWindow], path: Path) -> Path:
+    curves = [(name, s.error_norm) for name, s in run.tasks.items()]
+    ylabel = "‖error‖ [task units: m, rad]"
+    log_y = _wants_log(curves)
+    return _time_plot(run, windows, "task error norm", ylabel, curves, path, log_y=log_y)
+
+
+def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
+    fig, ax = _figure(f"{run.name}: step time")
+    ax.plot(run.t, run.step_time_s * 1e6, lw=0.8, color="tab:blue", label="step time")
+    _mark_events(ax, windows)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("step time [µs]", color="tab:blue")
+    qp_ax = ax.twinx()
+    qp_ax.step(run.t, run.qp_count, where="post", color="tab:green", lw=1.0, label="QPs")
+    qp_ax.set_ylabel("QPs per step [-]", color="tab:green")
+    qp_ax.set_ylim(bottom=0, top=max(1, int(run.qp_count.max(initial=0))) + 1)
+    return _save(fig, path)
+
+
+def planar_tasks(run: Any, planar_frames: Mapping[str, str] | None) -> dict[str, str]:
+    """Task name -> label of the 2-D tasks to draw in the plane.
+
+    Args:
+        planar_frames: task name -> label (e.g. the frame the task moves); None selects
+            every task whose value has dimension 2, labelled by its name.
+
+    Raises:
+        ValueError: a named task is not in the run or does not have a 2-D value.
+    """
+    if planar_frames is None:
+        return {n: n for n, s in run.tasks.items() if s.dim == 2}
+    for name in planar_frames:
+        if name not in run.tasks or run.tasks[name].dim != 2:
+            raise ValueError(f"planar_frames: {name!r} is not a task with a 2-D value in the run")
+    return dict(planar_frames)
+
+
+def _planar(run: Any, windows: list[EventWindow], tasks: Mapping[str, str], path: Path) -> Path:
+    fig, ax = _figure(f"{run.name}: paths in the plane", size=(6.0, 6.0))
+    for name, label in tasks.items():
+        s = run.tasks[name]
+        (line,) = ax.plot(s.value[:, 0], s.value[:, 1], lw=1.5, label=f"{label} path")
+        color = line.get_color()
+        ax.plot(s.target[:, 0], s.target[:, 1], ls=":", color=color, label=f"{label} target")
+        ax.plot(*s.value[0], "o", color=color, ms=5)
+        ax.plot(*s.value[-1], "x", color=color, ms=7)
+        for w in windows:  # where the task was when each event started
+            k = int(np.searchsorted(run.t, w.t - 1e-9))
+            if k < run.steps:
+                ax.plot(*s.value[k], "d", color=EVENT_COLOR, ms=5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    _legend(ax, 2 * len(tasks))
+    return _save(fig, path)
+
+
+def write_figures(
+    run: Any, out_dir: Path, *, planar_frames: Mapping[str, str] | None = None
+) -> list[Path]:
+    """Write the PNG figures of a run into ``out_dir``.
+
+    Figures: ``joints.png`` (q), ``command.png`` (with event and failed-step markers),
+    ``activation.png``, ``task_errors.png`` (log scale when the norms span > 2 decades),
+    ``timing.png`` (step time in µs and QPs per step) and, when the run has 2-D tasks,
+    ``planar_paths.png`` (the value path of each, its target, the start (o), the end (x)
+    and the value at each event start (diamonds)). A run without steps gets no figure.
+
+    Args:
+        run: an :class:`analyzer.log.RunData`.
+        out_dir: folder (created if missing).
+        planar_frames: see :func:`planar_tasks`.
+
+    Returns:
+        The written files.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if run.steps == 0:
+        return []
+    windows = event_windows(run)
+    plots: list[tuple[str, Callable[[Any, list[EventWindow], Path], Path]]] = [
+        ("joints.png", _joints),
+        ("command.png", _command),
+        ("activation.png", _activation),
+        ("task_errors.png", _errors),
+        ("timing.png", _timing),
+    ]
+    paths = [plot(run, windows, out_dir / name) for name, plot in plots]
+    planar = planar_tasks(run, planar_frames)
+    if planar:
+        paths.append(_planar(run, windows, planar, out_dir / "planar_paths.png"))
+    return paths

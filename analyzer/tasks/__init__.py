@@ -1,0 +1,73 @@
+"""Task types and their registry: one ``[[tasks]]`` table -> one frozen :class:`Task`.
+
+Add a task type by writing one module with a :class:`~analyzer.tasks.base.Task` subclass
+(its ``keys``, ``from_table``, ``expressions`` and, if it has a reference, ``parameters``)
+and one line in :data:`TASK_TYPES`. The contract is described in
+:mod:`analyzer.tasks.base`; references in :mod:`analyzer.targets`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from analyzer.errors import CaseError
+from analyzer.targets import CaseTable
+from analyzer.tasks.base import COMMON_KEYS, LEVELS, Task, TaskExpressions, check_level
+from analyzer.tasks.frame_orientation import FrameOrientation
+from analyzer.tasks.frame_pose import FramePose
+from analyzer.tasks.frame_position import FramePosition
+from analyzer.tasks.joint_limit import JointLimit
+from analyzer.tasks.joint_position import JointPosition
+from analyzer.tasks.obstacle_distance import ObstacleDistance
+from analyzer.tasks.posture import Posture
+from analyzer.tasks.state_activation import Activation, Singular
+
+TASK_TYPES: dict[str, type[Task]] = {
+    "frame_position": FramePosition,
+    "frame_orientation": FrameOrientation,
+    "frame_pose": FramePose,
+    "posture": Posture,
+    "joint_position": JointPosition,
+    "joint_limit": JointLimit,
+    "obstacle_distance": ObstacleDistance,
+}
+"""The case's ``type`` key -> task class."""
+
+
+def task_from_table(
+    table: Mapping[str, Any], key_path: str, case_file: Path | None, model: Any, level: str
+) -> Task:
+    """Parse one ``[[tasks]]`` table into a task.
+
+    Args:
+        table: the raw table.
+        key_path: its key path, e.g. ``tasks[1]``.
+        case_file: the case file (or None), for error messages.
+        model: the :class:`~analyzer.model.RobotModel` (frames, joints, limits).
+        level: velocity | acceleration | torque (selects which gains are allowed).
+
+    Raises:
+        CaseError: unknown key, missing required key, wrong type or shape, unknown task
+            type (the message lists the known ones), unknown frame or joint, bad
+            activation table; the key path names the offending entry.
+    """
+    if not isinstance(table, Mapping):
+        raise CaseError(case_file, key_path, "a table [[tasks]]", table)
+    reader = CaseTable(table, key_path, case_file)
+    check_level(level, reader)
+    cls = TASK_TYPES[reader.string("type", choices=TASK_TYPES)]
+    reader.check_keys(COMMON_KEYS | cls.keys)
+    return cls.from_table(reader, model, level)
+
+
+__all__ = [
+    "LEVELS",
+    "TASK_TYPES",
+    "Activation",
+    "Singular",
+    "Task",
+    "TaskExpressions",
+    "task_from_table",
+]

@@ -1,0 +1,77 @@
+"""``joint_position``: a subset of the joints tracks a target.
+
+Keys: ``joints`` (required: names or 0-based indices, e.g. ``["panda_joint1",
+"panda_joint4"]``), ``target`` (required: a list of that length, ``"initial"`` or a target
+table, e.g. relative). value = q of those joints (rad or m), rows = the matching rows of
+the identity, drift 0; law: :func:`analyzer.tasks.base.tracking_law`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from analyzer.targets import REQUIRED, CaseTable, Target, target_from_value
+from analyzer.tasks.base import (
+    Task,
+    TaskExpressions,
+    common_fields,
+    joint_index,
+    reference_parameters,
+    tracking_expressions,
+)
+from analyzer.tasks.state_activation import parse_activation
+
+
+def joint_target(table: CaseTable, dim: int, default: Any = REQUIRED) -> Target:
+    """The ``target`` of a joint task of dimension ``dim`` (required unless ``default``)."""
+    return target_from_value(table.get("target", default), table.key("target"), table.file, dim)
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointPosition(Task):
+    """Positions of the joints ``joints`` (indices into q)."""
+
+    joints: tuple[int, ...]
+    target: Target
+
+    keys = frozenset({"joints", "target"})
+
+    @property
+    def dim(self) -> int:
+        """Number of joints."""
+        return len(self.joints)
+
+    @property
+    def n_params(self) -> int:
+        """[x_d; ẋ_d; ẍ_d]."""
+        return 3 * self.dim
+
+    def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
+        """Rows e_jᵀ u = law(q_d - q_j)."""
+        sel = list(self.joints)
+        A = ca.SX.eye(q.shape[0])[sel, :]
+        return tracking_expressions(q[sel], A, ca.SX.zeros(len(sel)), p, dq, level, self.gains)
+
+    def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
+        """The target's (x_d, ẋ_d, ẍ_d) at ``t``."""
+        return reference_parameters(self.target, t, x0)
+
+    @classmethod
+    def from_table(cls, table: CaseTable, model: Any, level: str) -> JointPosition:
+        """Parse a ``joint_position`` table."""
+        raw = table.get("joints")
+        if not isinstance(raw, list) or not raw:
+            raise table.error("joints", "a non-empty list of joint names or indices", raw)
+        joints = tuple(joint_index(table, "joints", j, model) for j in raw)
+        if len(set(joints)) != len(joints):
+            raise table.error("joints", "each joint at most once", raw)
+        return cls(
+            **common_fields(table, level),
+            joints=joints,
+            target=joint_target(table, len(joints)),
+            activation=parse_activation(table, ()),
+        )

@@ -1,0 +1,32 @@
+"""``posture``: every joint tracks a target (Kim 2019's "maintain the initial posture").
+
+Keys: ``target`` (a list of nq numbers, ``"initial"`` — the default — or a target table).
+Same rows and law as :class:`~analyzer.tasks.joint_position.JointPosition` over all joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from analyzer.targets import CaseTable
+from analyzer.tasks.base import common_fields
+from analyzer.tasks.joint_position import JointPosition, joint_target
+from analyzer.tasks.state_activation import parse_activation
+
+
+@dataclass(frozen=True, kw_only=True)
+class Posture(JointPosition):
+    """All joints, in the model's order."""
+
+    keys = frozenset({"target"})
+
+    @classmethod
+    def from_table(cls, table: CaseTable, model: Any, level: str) -> Posture:
+        """Parse a ``posture`` table."""
+        return cls(
+            **common_fields(table, level),
+            joints=tuple(range(model.nq)),
+            target=joint_target(table, model.nq, default="initial"),
+            activation=parse_activation(table, ()),
+        )

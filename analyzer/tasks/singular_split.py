@@ -1,0 +1,101 @@
+"""Split of a task into non-singular and singular directions (Kim 2019 Sec. IV-B).
+
+Pure numeric functions (numpy/scipy), called by the runner on a task's evaluated rows at
+every step. With the column-pivoted QR decomposition ``A P = Q R`` (Householder; Kim
+2019 eq. (20) writes it ``J = Q R Zᵀ`` with a unimodular Z: the permutation here),
+``Q = [Q_ns  Q_s]`` with ``Q_ns`` the first r columns (the directions of the r largest
+pivots) and ``Q_s`` the rest; by default ``r = m - 1``: the one direction of the
+smallest pivot is the singular one.
+
+    A_ns = Q_nsᵀ A,   A_s = Q_sᵀ A                                         # eq. (21)
+    [lo_ns, up_ns] = Q_nsᵀ [lower, upper],   [lo_s, up_s] = Q_sᵀ [...]     # eq. (22)
+
+Bounds (decision): for an equality task (lower == upper == b) the projection ``Qᵀ b`` is
+exact: since Q is orthogonal, ``A u = b`` iff both ``A_ns u = Q_nsᵀ b`` and
+``A_s u = Q_sᵀ b``. For an inequality task the image of the box ``[lower, upper]`` under
+``Qᵀ`` is not a box, and eq. (22) applied literally can even give lower > upper (for a
+negative entry of Q). We use the interval hull of that image,
+``lo' = Q⁺ᵀ lower + Q⁻ᵀ upper``, ``up' = Q⁺ᵀ upper + Q⁻ᵀ lower`` (``Q⁺ = max(Q, 0)``,
+``Q⁻ = min(Q, 0)``): it equals eq. (22) when Q >= 0 and ``Qᵀ b`` for an equality task, and
+it is a relaxation for a true inequality task (every u satisfying the original box
+satisfies the split ones, not conversely).
+
+Continuity (decision): a QR basis is defined up to the sign of each column, and LAPACK
+can flip it between two nearby matrices. Each column of Q is therefore given the sign
+that makes its largest-magnitude component positive, so Q changes continuously with A
+as long as that component and the pivot order do not change; a change of pivot order
+(two columns of A of nearly equal residual norm) can still switch the basis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(A, lower, upper) of one sub-task."""
+
+
+def sign_consistent_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Q (m, m) of ``A P = Q R`` with each column's largest component positive, and P.
+
+    Returns:
+        Q and the column permutation ``perm`` (``A[:, perm] = Q R``).
+    """
+    Q, _, perm = scipy.linalg.qr(np.asarray(A, dtype=float), pivoting=True)
+    lead = np.argmax(np.abs(Q), axis=0)
+    signs = np.where(Q[lead, np.arange(Q.shape[1])] < 0.0, -1.0, 1.0)
+    return Q * signs, perm
+
+
+def _project_bounds(
+    Qk: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Interval hull of ``Qkᵀ y`` for y in [lower, upper] (infinite bounds allowed)."""
+    pos, neg = Qk > 0.0, Qk < 0.0
+
+    def part(mask: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        # zero both factors outside the mask so that 0·inf is never formed
+        return (np.where(mask, Qk, 0.0) * np.where(mask, bound[:, None], 0.0)).sum(axis=0)
+
+    lo = part(pos, lower) + part(neg, upper)
+    up = part(pos, upper) + part(neg, lower)
+    return lo, up
+
+
+def split_singular(
+    A: np.ndarray, lower: np.ndarray, upper: np.ndarray, rank: int | None = None
+) -> tuple[Rows, Rows]:
+    """Split task rows into the non-singular and singular sub-tasks (Kim 2019 eq. (20)–(22)).
+
+    Args:
+        A: (m, n) task rows.
+        lower, upper: (m,) bounds.
+        rank: number r of non-singular directions, 0 <= r <= m (default m - 1).
+
+    Returns:
+        ``((A_ns, lo_ns, up_ns), (A_s, lo_s, up_s))`` with r and m - r rows.
+
+    Raises:
+        ValueError: rank out of range or shapes that do not match.
+    """
+    A = np.asarray(A, dtype=float)
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    m = A.shape[0]
+    if lower.shape != (m,) or upper.shape != (m,):
+        raise ValueError(f"lower and upper must have shape ({m},) like the rows of A")
+    r = m - 1 if rank is None else rank
+    if not 0 <= r <= m:
+        raise ValueError(f"rank must be in 0..{m}, got {r}")
+    Q, _ = sign_consistent_qr(A)
+    out = []
+    for Qk in (Q[:, :r], Q[:, r:]):
+        lo, up = _project_bounds(Qk, lower, upper)
+        out.append((Qk.T @ A, lo, up))
+    return out[0], out[1]
+
+
+def manipulability(A: np.ndarray) -> float:
+    """Manipulability index ``sqrt(det(A Aᵀ))`` (Kim 2019 Sec. IV-B), 0 when rank deficient."""
+    A = np.asarray(A, dtype=float)
+    return float(np.sqrt(max(np.linalg.det(A @ A.T), 0.0)))

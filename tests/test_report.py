@@ -1,0 +1,175 @@
+"""Tests of analyzer.report on a small synthetic run logged with RunLogger."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from analyzer.log import RunLogger, read_run
+from analyzer.metrics import compute_metrics
+from analyzer.report import compare_table, format_metrics_summary, write_figures
+from analyzer.report.figures import DPI, FIGSIZE
+
+DT = 0.01  # s
+STEPS = 201
+
+
+def log_run(path: Path, *, jump: float) -> None:
+    """A 2-D point task on a circle, a posture task inserted at t = 1 s over 0.3 s.
+
+    ``jump`` is added to the command from t = 1.05 s on (0 = continuous transition).
+    """
+    case = {
+        "name": path.parent.name,
+        "level": "velocity",
+        "schedule": [
+            {"t": 0.0, "duration": 0.0, "stack": [["ee"]], "profile": "cubic"},
+            {"t": 1.0, "duration": 0.3, "stack": [["ee"], ["posture"]], "profile": "cubic"},
+        ],
+    }
+    with RunLogger(
+        path,
+        case=case,
+        environment={"python": "test"},
+        urdf_path=None,
+        link_names=["base"],
+        link_poses=lambda q: {"base": np.eye(4)},
+        visuals=(),
+    ) as log:
+        log.event(1.0, "insertion")
+        for k in range(STEPS):
+            t = k * DT
+            beta = float(np.clip((t - 1.0) / 0.3, 0.0, 1.0))
+            p = np.array([math.cos(t), math.sin(t)])
+            u = np.array([0.1 * t, -0.1 * t]) + (jump if t >= 1.05 else 0.0)
+            if k == 150:
+                u = np.array([math.nan, 0.0])
+            err = 1e-3 * math.exp(-3 * t) + 1e-8
+            tasks = [
+                {
+                    "name": "ee",
+                    "level": 0,
+                    "activation": 1.0,
+                    "value": p,
+                    "target": p + err,
+                    "error": [err, err],
+                    "error_norm": err * math.sqrt(2),
+                    "residual": 0.1,
+                    "truncated_residual": 0.1 if t < 1.5 else 0.05,
+                },
+                {
+                    "name": "posture",
+                    "level": 1 if t >= 1.0 else -1,
+                    "activation": beta,
+                    "value": [0.0, 0.0, 0.0],
+                    "target": [0.0, 0.0, 0.0],
+                    "error": [0.0, 0.0, 0.0],
+                    "error_norm": 0.0,
+                    "residual": 0.0,
+                    "truncated_residual": None,
+                },
+            ]
+            ok = log.step(
+                t=t,
+                q=[math.sin(t), math.cos(t)],
+                dq=[0.0, 0.0],
+                command=u,
+                level="velocity",
+                tasks=tasks,
+                stack=[["ee"], ["posture"]] if t >= 1.0 else [["ee"]],
+                step_time_s=2e-5 + 1e-6 * (k % 5),
+                qp_count=2 if t >= 1.0 else 1,
+                status="ok",
+                found=k != 150,
+            )
+            if not ok:
+                log.event(t, "non-finite command", level="WARNING", name="solver")
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    out = {}
+    for name, jump in (("smooth", 0.0), ("abrupt", 0.5)):
+        path = root / name / "run.mcap"
+        log_run(path, jump=jump)
+        run = read_run(path)
+        out[name] = (run, compute_metrics(run))
+    return out
+
+
+def test_figures_are_written_and_non_empty(runs, tmp_path):
+    run, _ = runs["abrupt"]
+    paths = write_figures(run, tmp_path / "fig")
+    names = {p.name for p in paths}
+    assert names == {
+        "joints.png",
+        "command.png",
+        "activation.png",
+        "task_errors.png",
+        "timing.png",
+        "planar_paths.png",  # 'ee' has a 2-D value
+    }
+    for p in paths:
+        assert p.is_file() and p.stat().st_size > 5000
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = imread(p)
+        assert img.ndim == 3 and img.std() > 0.01  # a picture, not a blank canvas
+        if p.name != "planar_paths.png":
+            assert img.shape[:2] == (round(FIGSIZE[1] * DPI), round(FIGSIZE[0] * DPI))
+
+
+def test_planar_frames_select_and_validate(runs, tmp_path):
+    run, _ = runs["smooth"]
+    paths = write_figures(run, tmp_path / "a", planar_frames={"ee": "tool"})
+    assert "planar_paths.png" in {p.name for p in paths}
+    with pytest.raises(ValueError, match="posture"):
+        write_figures(run, tmp_path / "b", planar_frames={"posture": "x"})
+
+
+def test_metrics_of_the_logged_runs(runs):
+    smooth, abrupt = runs["smooth"][1], runs["abrupt"][1]
+    for m in (smooth, abrupt):
+        assert m["steps"] == STEPS and m["failed_steps"]["count"] == 1
+        assert m["failed_steps"]["t"] == [pytest.approx(1.5)]
+        (ev,) = m["continuity"]["events"]
+        assert ev["kind"] == "insertion" and ev["t"] == pytest.approx(1.0)
+        assert (ev["qp_count_min"], ev["qp_count_max"]) == (2, 2)
+    # the ramp's jumps are 0.1 * DT everywhere except the abrupt run's step at 1.05 s
+    assert smooth["continuity"]["jump_ratio"] == pytest.approx(1.0, rel=1e-6)
+    assert abrupt["continuity"]["jump_ratio"] == pytest.approx((0.5 + 1e-3) / 1e-3, rel=1e-6)
+    # violation 0 before 1.5 s and 0.05 after, on 'ee' (fully active outside [1.0, 1.3])
+    assert abrupt["priority_violation"]["ee"]["max"] == pytest.approx(0.05)
+    assert abrupt["priority_violation"]["posture"]["steps"] == 0  # no truncated residual
+
+
+def test_compare_table(runs):
+    metrics = {name: m for name, (_, m) in runs.items()}
+    table = compare_table(metrics)
+    lines = table.strip().splitlines()
+    assert lines[0] == "| metric | smooth | abrupt |"
+    assert all(line.count("|") == 4 for line in lines)
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:4]] for line in lines}
+    assert rows["steps"] == [str(STEPS), str(STEPS)]
+    assert rows["failed steps"] == ["1", "1"]
+    ratio = metrics["abrupt"]["continuity"]["jump_ratio"]
+    assert rows["jump ratio"][1] == f"{ratio:.3g}"
+    assert rows["max priority violation"][1] == "0.05 (ee)"
+    assert rows["QPs per step"] == ["1-2", "1-2"]
+    med = metrics["smooth"]["timing"]["median_s"] * 1e6
+    assert rows["median step time [µs]"][0] == f"{med:.1f}"
+
+
+def test_summary_and_missing_values(runs):
+    _, m = runs["smooth"]
+    text = format_metrics_summary(m)
+    assert text.startswith("smooth:")
+    assert f"{STEPS}" in text and "insertion" in text
+    partial = {"name": "x", "continuity": {"jump_ratio": None, "jump_ratio_reason": "no events"}}
+    text = format_metrics_summary(partial)
+    assert "- (no events)" in text
+    assert "steps" in text and "None" not in text
