@@ -13,7 +13,9 @@ The ``target`` key of a task table is one of
   - ``{type = "line", to = [...] | offset = [...], from = [...], start, duration, profile}``:
     from ``from`` (default ``x0``) to ``to`` (or ``from + offset``);
   - ``{type = "ellipse", center = [...] | "initial", radii = [a, b], plane = "xy",
-    period = P, start = t0, phase = φ}``: a closed ellipse, see :class:`Ellipse`.
+    period = P, start = t0, phase = φ}``: a closed ellipse, see :class:`Ellipse`; the
+    plane letters name components 0, 1, 2 of the target vector (x, y, z of a position
+    task, in its ``axes`` order; the first three entries of a joint target).
 
 Every target is a frozen dataclass with ``reference(t, x0) -> (x, xd, xdd)`` (numpy arrays
 of the task dimension, units of the task value per s^0, s^1, s^2). Derivatives are

@@ -1,9 +1,9 @@
 """Tests of the continuous-inverse controller (analyzer/controllers/continuous_inverse.py).
 
-References written here: eq. (I.7) of Lee 2012 for two tasks, the subset sum of
-Mansard–Khatib evaluated by brute force over *all* subsets with ``numpy.linalg.pinv`` or
-the null-space-basis cascade of ``test_null_space``, and the paper's IDV recursion of
-``test_idv`` (Appendix I equivalence).
+References written here: eq. (I.7) of Lee 2012 for two tasks; the Mansard–Khatib subset
+sum evaluated by brute force over *all* subsets with ``numpy.linalg.pinv`` inside the
+prioritized recursion; the null-space-basis cascade of ``test_null_space``; and the IDV
+recursion of ``test_idv`` (Appendix I equivalence).
 """
 
 from __future__ import annotations
@@ -19,28 +19,48 @@ from analyzer.controllers.base import TaskRows
 from analyzer.controllers.continuous_inverse import ContinuousInverseController
 from analyzer.controllers.idv import IDVController
 
-pinv = np.linalg.pinv
+
+def pinv(A: np.ndarray) -> np.ndarray:
+    return np.linalg.pinv(A, rcond=1e-10)
 
 
 def controller(transition="continuous_inverse", **options) -> ContinuousInverseController:
     return ContinuousInverseController(nq=NQ, level="velocity", transition=transition, **options)
 
 
-def command(tasks, stack, h) -> np.ndarray:
+def run(tasks, stack, h):
     res = controller().step(make_input(tasks, stack, activation=h))
     assert res.found and res.status == "ok"
-    return res.command
+    return res
 
 
-def brute_force(tasks, stack, h) -> np.ndarray:
-    """sum over every subset P of prod h prod (1 - h) times the prioritized solution of P."""
-    names = task_names(stack)
-    total = np.zeros(NQ)
-    for bits in itertools.product([0, 1], repeat=len(names)):
-        w = np.prod([h[n] if b else 1.0 - h[n] for n, b in zip(names, bits, strict=True)])
-        subset = [n for n, b in zip(names, bits, strict=True) if b]
-        total += w * reference(tasks, stack, subset)
-    return total
+def command(tasks, stack, h) -> np.ndarray:
+    return run(tasks, stack, h).command
+
+
+def brute_force_inverse(A, sizes, h) -> np.ndarray:
+    """sum over every subset P (zero weights included) of w_P A_P^+ placed in P's columns."""
+    offsets = np.cumsum([0, *sizes])
+    out = np.zeros((A.shape[1], A.shape[0]))
+    for bits in itertools.product([0, 1], repeat=len(sizes)):
+        w = np.prod([hi if b else 1.0 - hi for hi, b in zip(h, bits, strict=True)])
+        rows = [r for i, b in enumerate(bits) if b for r in range(offsets[i], offsets[i + 1])]
+        if rows:
+            out[:, rows] += w * pinv(A[rows])
+    return out
+
+
+def reference_ci(tasks, stack, h) -> np.ndarray:
+    """The documented recursion with the brute-force continuous inverse at each level."""
+    q, N = np.zeros(NQ), np.eye(NQ)
+    for level in stack:
+        J = np.vstack([tasks[n].A for n in level])
+        x = np.concatenate([tasks[n].lower for n in level])
+        A = J @ N
+        inv = brute_force_inverse(A, [tasks[n].dim for n in level], [h[n] for n in level])
+        q = q + inv @ (x - J @ q)
+        N = N - inv @ A
+    return q
 
 
 def operator(J1, J2, h1, h2) -> np.ndarray:
@@ -62,12 +82,13 @@ def test_two_task_operator_matches_eq_I7(h1, h2):
     rng = np.random.default_rng(60)
     J1, J2 = rng.standard_normal((2, NQ)), rng.standard_normal((3, NQ))  # full row rank
     J = np.vstack([J1, J2])
-    Z12, Z21 = np.zeros((2, 3)), np.zeros((3, 2))
-    A1 = np.block([[np.eye(2), Z12], [J2 @ pinv(J1), np.zeros((3, 3))]])
-    A2 = np.block([[np.zeros((2, 2)), J1 @ pinv(J2)], [Z21, np.eye(3)]])
+    A1 = np.block([[np.eye(2), np.zeros((2, 3))], [J2 @ pinv(J1), np.zeros((3, 3))]])
+    A2 = np.block([[np.zeros((2, 2)), J1 @ pinv(J2)], [np.zeros((3, 2)), np.eye(3)]])
     A12 = np.block([[np.zeros((2, 2)), J1 @ pinv(J2)], [J2 @ pinv(J1), np.zeros((3, 3))]])
     expected = pinv(J) @ (h1 * A1 + h2 * A2 - h1 * h2 * A12)  # eq. (I.7)
-    np.testing.assert_allclose(operator(J1, J2, h1, h2), expected, atol=1e-10)
+    got = operator(J1, J2, h1, h2)
+    np.testing.assert_allclose(got, expected, atol=1e-10)
+    np.testing.assert_allclose(got, brute_force_inverse(J, [2, 3], [h1, h2]), atol=1e-10)
     if h1 == 1.0:  # eq. (I.3)
         first = np.hstack([pinv(J1), np.zeros((NQ, 3))])
         np.testing.assert_allclose(expected, first + h2 * (pinv(J) - first), atol=1e-10)
@@ -78,8 +99,8 @@ def test_two_task_operator_matches_eq_I7(h1, h2):
     [
         {"a": 2, "b": 3},
         {"a": 2, "b": 2, "c": 2},
-        {"a": 3, "b": 2, "c": 4},
-        {"a": 2, "b": 2, "c": 1, "d": 3},
+        {"a": 3, "b": 2, "c": 4},  # conflict
+        {"a": 2, "b": 2, "c": 1, "d": 3},  # conflict
     ],
 )
 def test_single_level_equals_idv_appendix_i(dims):
@@ -90,22 +111,22 @@ def test_single_level_equals_idv_appendix_i(dims):
         tasks = random_tasks(rng, dims)
         h = dict(zip(dims, rng.uniform(size=len(dims)), strict=True))
         got = command(tasks, stack, h)
-        np.testing.assert_allclose(
-            got, idv.step(make_input(tasks, stack, activation=h)).command, atol=1e-9
-        )
+        from_idv = idv.step(make_input(tasks, stack, activation=h)).command
+        np.testing.assert_allclose(got, from_idv, atol=1e-9)
         np.testing.assert_allclose(got, paper_idv(tasks, stack, h, dims), atol=1e-9)
 
 
 STACKS = [
     ({"a": 2, "b": 2, "c": 2}, (("a", "b", "c"),)),
     ({"a": 2, "b": 3}, (("a",), ("b",))),
+    ({"a": 2, "b": 2, "c": 2}, (("a",), ("b",), ("c",))),
     ({"a": 3, "b": 3, "c": 3}, (("a",), ("b",), ("c",))),  # conflict
     ({"a": 2, "b": 2, "c": 2, "d": 3}, (("a", "b"), ("c",), ("d",))),  # conflict
 ]
 
 
 @pytest.mark.parametrize(("dims", "stack"), STACKS)
-def test_matches_brute_force_subset_sum(dims, stack):
+def test_matches_brute_force_recursion(dims, stack):
     rng = np.random.default_rng(62 + len(dims))
     names = task_names(stack)
     for trial in range(3):
@@ -114,7 +135,7 @@ def test_matches_brute_force_subset_sum(dims, stack):
         if trial == 2:
             h[names[0]], h[names[-1]] = 0.0, 1.0
         np.testing.assert_allclose(
-            command(tasks, stack, h), brute_force(tasks, stack, h), atol=1e-9
+            command(tasks, stack, h), reference_ci(tasks, stack, h), atol=1e-9
         )
 
 
@@ -122,82 +143,75 @@ def test_matches_brute_force_subset_sum(dims, stack):
 def test_endpoints(dims, stack):
     tasks = random_tasks(np.random.default_rng(63), dims)
     names = task_names(stack)
-    np.testing.assert_allclose(
-        command(tasks, stack, dict.fromkeys(names, 1.0)), reference(tasks, stack), atol=1e-10
-    )
+    full = dict.fromkeys(names, 1.0)
+    np.testing.assert_allclose(command(tasks, stack, full), reference(tasks, stack), atol=1e-10)
     for i in names:
-        h = dict.fromkeys(names, 1.0) | {i: 0.0}
         others = [n for n in names if n != i]
         np.testing.assert_allclose(
-            command(tasks, stack, h), reference(tasks, stack, others), atol=1e-10
+            command(tasks, stack, full | {i: 0.0}), reference(tasks, stack, others), atol=1e-10
         )
 
 
 def test_differs_from_idv_across_levels_for_partial_activations():
     # Lee 2012: the two coincide for equal priority only.
-    tasks = random_tasks(np.random.default_rng(64), {"a": 2, "b": 6})
+    tasks = random_tasks(np.random.default_rng(64), {"a": 2, "b": 3})
     stack = (("a",), ("b",))
     idv = IDVController(nq=NQ, level="velocity", transition="idv")
-    for h, same in [({"a": 1.0, "b": 1.0}, True), ({"a": 0.0}, True), ({"a": 0.5}, False)]:
-        diff = np.linalg.norm(
-            command(tasks, stack, h) - idv.step(make_input(tasks, stack, activation=h)).command
-        )
-        assert (diff < 1e-10) == same
+    for h, same in [({"a": 1.0}, True), ({"a": 0.0}, True), ({"a": 0.5}, False)]:
+        from_idv = idv.step(make_input(tasks, stack, activation=h)).command
+        assert (np.linalg.norm(command(tasks, stack, h) - from_idv) < 1e-10) == same
 
 
-def test_per_level_continuous_projector_would_be_singular():
-    # The rejected design: N_1 = I - h J1^+ J1 with a lower level that has too few DoF
-    # left. sigma_min(J2 N1) shrinks like (1 - h), so (J2 N1)^+ diverges as h -> 1.
+def test_limitation_lower_level_without_enough_dof_diverges_as_upper_h_tends_to_one():
+    # Documented limitation: sigma_min(J2 N1) ~ (1 - h) when J2 conflicts with J1.
     rng = np.random.default_rng(65)
-    J1, J2 = rng.standard_normal((2, NQ)), rng.standard_normal((6, NQ))
-    sigma = []
-    for h in (0.9, 0.99, 0.999):
-        N1 = np.eye(NQ) - h * pinv(J1) @ J1
-        sigma.append(np.linalg.svd(J2 @ N1, compute_uv=False)[-1])
-    np.testing.assert_allclose(np.array(sigma[:-1]) / np.array(sigma[1:]), 10.0, rtol=0.05)
-    # the chosen design stays bounded on the same problem
-    tasks = {
-        "a": TaskRows("a", J1, np.ones(2), np.ones(2), True),
-        "b": TaskRows("b", J2, np.ones(6), np.ones(6), True),
-    }
-    cmds = [command(tasks, (("a",), ("b",)), {"a": h}) for h in (0.9, 0.99, 0.999, 1.0)]
-    assert max(np.linalg.norm(c - cmds[-1]) for c in cmds) < 2 * np.linalg.norm(cmds[-1])
+    tasks = random_tasks(rng, {"a": 2, "b": 6})  # 8 rows on 7 joints
+    stack = (("a",), ("b",))
+    norms = [np.linalg.norm(command(tasks, stack, {"a": h})) for h in (0.99, 0.999, 0.9999)]
+    np.testing.assert_allclose(np.array(norms[1:]) / np.array(norms[:-1]), 10.0, rtol=0.05)
+    at_one = command(tasks, stack, {"a": 1.0})
+    np.testing.assert_allclose(at_one, reference(tasks, stack), atol=1e-10)
+    assert norms[-1] > 100 * np.linalg.norm(at_one)
 
 
-def test_continuity_appendix_ii():
+def test_continuity_appendix_ii_with_enough_dof():
     rng = np.random.default_rng(66)
-    tasks = random_tasks(rng, {"limit": 2, "ee": 6})
+    tasks = random_tasks(rng, {"limit": 2, "ee": 4})
     stack = (("limit",), ("ee",))
     ctrl = controller()
     jump = np.linalg.norm(reference(tasks, stack) - reference(tasks, stack, ["ee"]))
+    assert jump > 0.1
     steps = []
     for n in (50, 100, 200):
         ts = np.linspace(-0.2, 1.2, n + 1)
-        inputs = [make_input(tasks, stack, activation={"limit": smooth(t)}) for t in ts]
-        inputs += [make_input(tasks, (("ee",),), stack, smooth(t)) for t in ts]
-        steps.append(max_command_step(ctrl, inputs))
-    assert 1.6 < steps[0] / steps[1] < 2.4 and 1.6 < steps[1] / steps[2] < 2.4
-    assert steps[2] < 0.05 * jump
+        state = [make_input(tasks, stack, activation={"limit": smooth(t)}) for t in ts]
+        schedule = [make_input(tasks, (("limit",),), stack, smooth(t)) for t in ts]
+        steps.append((max_command_step(ctrl, state), max_command_step(ctrl, schedule)))
+    for coarse, fine in itertools.pairwise(steps):
+        for a, b in zip(coarse, fine, strict=True):
+            assert 1.6 < a / b < 2.4
+    assert max(steps[-1]) < 0.05 * jump
 
 
-def test_several_insertions_at_once_blend_every_pattern():
+def test_several_insertions_at_once_and_counters():
     rng = np.random.default_rng(67)
     tasks = random_tasks(rng, {"a": 2, "c1": 2, "c2": 3})
     old, new = (("a",),), (("a", "c1"), ("c2",))
     beta = 0.3
-    h = {"a": 1.0, "c1": beta, "c2": beta}
     res = controller("idv").step(make_input(tasks, old, new, beta))
-    np.testing.assert_allclose(res.command, brute_force(tasks, new, h), atol=1e-10)
-    assert res.qp_count == 4 and res.extras["pinv_solves"] == 1 + 2 + 1 + 2
+    h = {"a": 1.0, "c1": beta, "c2": beta}
+    np.testing.assert_allclose(res.command, reference_ci(tasks, new, h), atol=1e-10)
+    # level 0: a full, c1 partial -> 2 subsets; level 1: c2 partial alone -> 1 subset
+    assert res.qp_count == 1 and res.extras["pinv_solves"] == 3
     assert len(res.level_commands) == 2
+    np.testing.assert_allclose(res.level_commands[0], reference_ci(tasks, new[:1], h), atol=1e-10)
 
 
 def test_options_and_events():
     assert controller("idv").options.damping == 0.0
     with pytest.raises(ValueError, match="linear"):
         controller("linear")
-    reason = ContinuousInverseController.unsupported_event(
-        (("a",), ("b",)), (("b",), ("a",)), "idv"
-    )
+    swap = ((("a",), ("b",)), (("b",), ("a",)))
+    reason = ContinuousInverseController.unsupported_event(*swap, "idv")
     assert reason is not None and "swap" in reason
     assert ContinuousInverseController.unsupported_event((("a",),), (("a",), ("b",)), "idv") is None

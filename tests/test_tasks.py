@@ -18,7 +18,7 @@ from analyzer.model import RobotModel
 from analyzer.tasks import TASK_TYPES, task_from_table
 from analyzer.tasks.obstacle_distance import closest_parameters
 from analyzer.tasks.orientation import matrix_rpy, rpy_matrix
-from analyzer.tasks.singular_split import manipulability, split_singular
+from analyzer.tasks.singular_split import manipulability, sign_consistent_qr, split_singular
 
 ROOT = Path(__file__).resolve().parents[1]
 PANDA = ROOT / "robots" / "panda.urdf"
@@ -596,6 +596,16 @@ def test_split_singular_inequality_bounds_are_a_relaxation():
         y = RNG.uniform(finite_lower, upper)  # any y in the box ...
         z = Q.T @ y  # ... maps into the split bounds
         assert np.all(z >= lo - 1e-12) and np.all(z <= up + 1e-12)
+
+
+def test_sign_consistent_qr_is_a_pivoted_qr_with_positive_leading_components():
+    A = RNG.normal(size=(4, 7))
+    Q, perm = sign_consistent_qr(A)
+    np.testing.assert_allclose(Q.T @ Q, np.eye(4), atol=1e-12)
+    R = Q.T @ A[:, perm]
+    np.testing.assert_allclose(np.tril(R, -1), 0.0, atol=1e-12)  # upper trapezoidal
+    assert np.all(np.diff(np.abs(np.diag(R))) <= 1e-12)  # pivots by decreasing magnitude
+    assert np.all(Q[np.argmax(np.abs(Q), axis=0), range(4)] > 0)
 
 
 def test_split_singular_is_sign_consistent_under_small_perturbations():

@@ -98,15 +98,17 @@ def sanitise(obj: Any, path: str = "", found: list[str] | None = None) -> tuple[
     return obj, found
 
 
+# built once: json.dumps with non-default options builds a new encoder on every call
+_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), default=_json_default)
+
+
 def encode(msg: Mapping[str, Any], path: str = "") -> tuple[bytes, list[str]]:
     """Compact JSON of ``msg`` without NaN/inf, and the paths that had to be sanitised."""
     try:
-        text = json.dumps(msg, allow_nan=False, separators=(",", ":"), default=_json_default)
-        return text.encode(), []
+        return _ENCODER.encode(msg).encode(), []
     except ValueError:
         clean, bad = sanitise(msg, path)
-        text = json.dumps(clean, allow_nan=False, separators=(",", ":"), default=_json_default)
-        return text.encode(), bad
+        return _ENCODER.encode(clean).encode(), bad
 
 
 def to_ns(t: float) -> int:

@@ -95,7 +95,6 @@ class Gains:
             CaseError: non-positive gain, or ``kp``/``kd`` given at the velocity level
                 (where they would be silently ignored).
         """
-        check_level(level, table)
         if level == "velocity":
             for key in ("kp", "kd"):
                 if table.has(key):
@@ -247,6 +246,8 @@ class Task:
 
     keys: ClassVar[frozenset[str]] = frozenset()
     """Case keys of this task type beyond :data:`COMMON_KEYS`."""
+    activation_kinds: ClassVar[frozenset[str]] = frozenset()
+    """Activation kinds its signal can drive (empty: no signal, no activation table)."""
     equality: ClassVar[bool] = True
     """True when lower == upper (a property on types where it depends on the table)."""
 

@@ -73,5 +73,5 @@ class JointPosition(Task):
             **common_fields(table, level),
             joints=joints,
             target=joint_target(table, len(joints)),
-            activation=parse_activation(table, ()),
+            activation=parse_activation(table, cls.activation_kinds),
         )

@@ -28,5 +28,5 @@ class Posture(JointPosition):
             **common_fields(table, level),
             joints=tuple(range(model.nq)),
             target=joint_target(table, model.nq, default="initial"),
-            activation=parse_activation(table, ()),
+            activation=parse_activation(table, cls.activation_kinds),
         )

@@ -69,9 +69,29 @@ class Singular:
     w_max: float
 
 
-def _check_order(table: CaseTable, low_key: str, low: float, high_key: str, high: float) -> None:
-    if not high > low:
-        raise table.error(high_key, f"a number > {low_key} = {low}", high)
+def _read_parameters(
+    table: CaseTable, names: tuple[str, ...], defaults: Mapping[str, float]
+) -> dict[str, float]:
+    """Parameters ``names`` of an activation-like table, validated.
+
+    ``lower``/``upper`` always come from ``defaults`` (the task's limits); other names are
+    read from the table (falling back to ``defaults``), > 0 except ``w_min``/``d_ref``
+    (>= 0); ``w_max`` must exceed ``w_min``.
+    """
+    values: dict[str, float] = {}
+    for name in names:
+        if name in _TASK_PROVIDED:
+            values[name] = float(defaults[name])
+        else:
+            values[name] = table.number(
+                name,
+                defaults.get(name, REQUIRED),
+                positive=name not in _NONNEGATIVE,
+                nonnegative=name in _NONNEGATIVE,
+            )
+    if "w_max" in values and not values["w_max"] > values["w_min"]:
+        raise table.error("w_max", f"a number > w_min = {values['w_min']}", values["w_max"])
+    return values
 
 
 def parse_singular(parent: CaseTable) -> Singular | None:
@@ -79,11 +99,9 @@ def parse_singular(parent: CaseTable) -> Singular | None:
     if not parent.has("singular"):
         return None
     table = parent.table("singular")
-    table.check_keys(("w_min", "w_max"))
-    w_min = table.number("w_min", nonnegative=True)
-    w_max = table.number("w_max", positive=True)
-    _check_order(table, "w_min", w_min, "w_max", w_max)
-    return Singular(w_min, w_max)
+    names = ("w_min", "w_max")
+    table.check_keys(names)
+    return Singular(**_read_parameters(table, names, {}))
 
 
 def parse_activation(
@@ -112,24 +130,11 @@ def parse_activation(
     kind = table.string("type", choices=allowed)
     names = ACTIVATION_KINDS[kind][1]
     table.check_keys(("type", *(n for n in names if n not in _TASK_PROVIDED)))
-    defaults = dict(defaults or {})
-    values: dict[str, float] = {}
-    for name in names:
-        if name in _TASK_PROVIDED:
-            values[name] = float(defaults[name])
-        else:
-            values[name] = table.number(
-                name,
-                defaults.get(name, REQUIRED),
-                positive=name not in _NONNEGATIVE,
-                nonnegative=name in _NONNEGATIVE,
-            )
+    values = _read_parameters(table, names, defaults or {})
     if kind == "joint_limit_buffer":
         half = 0.5 * (values["upper"] - values["lower"])
         if values["buffer"] > half:
             raise table.error(
                 "buffer", f"a buffer <= half the joint range ({half:g} rad)", values["buffer"]
             )
-    if kind == "manipulability":
-        _check_order(table, "w_min", values["w_min"], "w_max", values["w_max"])
     return Activation(kind, tuple((n, values[n]) for n in names))
