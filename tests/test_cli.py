@@ -25,7 +25,7 @@ def analyzer(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess
 def write_case(tmp_path: Path, name: str, **replacements: str) -> Path:
     """The planar IDV case, shortened to 0.2 s, renamed, with text replacements."""
     text = (ROOT / "cases" / "planar_insertion_idv.toml").read_text()
-    text = re.sub(r"^name = .*$", f'name = "{name}"', text, flags=re.M)
+    text = re.sub(r"^name = .*$", f'name = "{name}"', text, count=1, flags=re.M)
     text = re.sub(
         r"^robot = .*$", f'robot = "{ROOT / "robots" / "planar3.urdf"}"', text, flags=re.M
     )

@@ -6,10 +6,12 @@ Three groups of small pure functions, used by ``null_space``, ``linear``, ``idv`
 1. Linear algebra: the damped pseudo-inverse ``A^T (A A^T + λ² I)^-1`` computed from one SVD
    (:func:`damped_pinv`, :func:`pinv_pair`) and the prioritized cascade of
    Siciliano–Slotine (Lee 2012 eq. (14)–(16), (23)–(25)) in its recursive form
-   (:func:`cascade`).
+   (:func:`cascade`, whose level inverse is pluggable: :func:`plain_inverse` or the
+   continuous inverse).
 2. Stacks during a schedule event: the union of the old and new stacks
-   (:func:`union_stack`), the schedule activation of a task (:func:`schedule_activation`)
-   and the total activation ``h = schedule × state`` (:func:`activations`).
+   (:func:`union_stack`), the schedule activation of a task (:func:`schedule_activation`),
+   the total activation ``h = schedule × state`` (:func:`activations`) and the weights of
+   the activation patterns ``prod h prod (1 - h)`` (:func:`subset_weights`).
 3. Controller plumbing: option parsing (:func:`setup`), task validation
    (:func:`stack_problem`) and the :class:`~analyzer.controllers.base.StepResult` filling
    (:func:`step_result`).
@@ -368,7 +370,9 @@ def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float
     """Activation of task ``name`` from the schedule alone.
 
     ``beta`` for a task only in ``new`` (inserted), ``1 - beta`` for a task only in ``old``
-    (removed), 1 for a task in both; beta is clamped to [0, 1].
+    (removed), 1 for a task in both; beta is clamped to [0, 1]. (The run loop logs the
+    same quantity with its own copy in ``analyzer.simulation``; a controller must not
+    import the run loop.)
 
     Raises:
         ValueError: the task is in neither stack.
