@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from analyzer.activation import PROFILES, progress
 from analyzer.case import ScheduleEntry
-from analyzer.stack import Stack, stack_tasks
+from analyzer.stack import Stack, restrict, stack_tasks
 
 EVENT_KINDS = ("insertion", "removal", "replacement", "swap", "reorder", "compound")
 
@@ -57,12 +57,6 @@ class StackState:
     new: Stack
     beta: float
     event: Event | None
-
-
-def restrict(stack: Stack, names: set[str]) -> Stack:
-    """``stack`` with only the tasks in ``names`` (empty levels dropped)."""
-    levels = (tuple(n for n in level if n in names) for level in stack)
-    return tuple(level for level in levels if level)
 
 
 def classify_event(old: Stack, new: Stack) -> tuple[str, tuple[str, ...], tuple[str, ...]]:

@@ -35,7 +35,7 @@ from analyzer.case import Case
 from analyzer.controllers import CONTROLLERS, StepInput, StepResult, TaskRows, controller_class
 from analyzer.errors import AnalyzerError, CaseError, ModelError
 from analyzer.schedule import Schedule
-from analyzer.stack import Stack, level_of
+from analyzer.stack import Stack, level_of, schedule_activation
 
 
 @dataclass(frozen=True)
@@ -185,6 +185,14 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
             f"options accepted by {case.controller!r} ({exc})",
             dict(case.controller_options),
         ) from None
+    if getattr(cls, "equality_only", False):
+        for i, table in enumerate(case.tasks):
+            if not tasks[table["name"]].equality:
+                raise case.error(
+                    f"tasks[{i}].type",
+                    f"an equality task (controller {case.controller!r} takes equality tasks only)",
+                    table.get("type"),
+                )
     schedule = Schedule(case.schedule)
     for ev in schedule.events:
         reason = cls.unsupported_event(ev.old, ev.new, case.transition)
@@ -311,19 +319,6 @@ def _expand(stack: Stack, split: Mapping[str, Any]) -> Stack:
     )
 
 
-def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float:
-    """Activation of ``name`` from the schedule alone: beta if inserted, 1 - beta if removed."""
-    in_old = any(name in level for level in old)
-    in_new = any(name in level for level in new)
-    if in_new and in_old:
-        return 1.0
-    if in_new:
-        return beta
-    if in_old:
-        return 1.0 - beta
-    return 0.0
-
-
 class _Progress:
     """A one-line progress bar on stderr with steps/s and ETA (only on long runs)."""
 
@@ -443,7 +438,7 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
             t0 = time.perf_counter_ns()
             try:
                 res = ctrl.step(inp)
-            except AnalyzerError as exc:
+            except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
                 res = StepResult(command=np.full(nq, np.nan), found=False, status=str(exc))
             step_time = (time.perf_counter_ns() - t0) * 1e-9
             u = np.asarray(res.command, dtype=float)

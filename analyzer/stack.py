@@ -26,3 +26,26 @@ def stack_tasks(stack: Stack) -> tuple[str, ...]:
 def level_of(stack: Stack) -> dict[str, int]:
     """Map each task name to its level index (0 = highest) in ``stack``."""
     return {name: i for i, level in enumerate(stack) for name in level}
+
+
+def restrict(stack: Stack, names: set[str] | frozenset[str]) -> Stack:
+    """``stack`` with only the tasks in ``names`` (empty levels dropped)."""
+    levels = (tuple(n for n in level if n in names) for level in stack)
+    return tuple(level for level in levels if level)
+
+
+def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float:
+    """Activation of task ``name`` from the schedule alone.
+
+    ``beta`` (clamped to [0, 1]) for a task only in ``new`` (inserted), ``1 - beta`` for a
+    task only in ``old`` (removed), 1 for a task in both, 0 for a task in neither.
+    """
+    b = min(max(float(beta), 0.0), 1.0)
+    in_old, in_new = name in stack_tasks(old), name in stack_tasks(new)
+    if in_old and in_new:
+        return 1.0
+    if in_new:
+        return b
+    if in_old:
+        return 1.0 - b
+    return 0.0

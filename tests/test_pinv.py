@@ -178,8 +178,7 @@ def test_schedule_activation_and_product_with_state():
     assert schedule_activation("c", old, new, 0.3) == 0.3
     assert schedule_activation("r", old, new, 0.3) == pytest.approx(0.7)
     assert schedule_activation("c", old, new, 1.7) == 1.0  # clamped
-    with pytest.raises(ValueError, match="'z'"):
-        schedule_activation("z", old, new, 0.3)
+    assert schedule_activation("z", old, new, 0.3) == 0.0  # in neither stack
     inp = make_input({}, old, new, 0.3, activation={"c": 0.5, "a": 1.2})
     h = activations(inp, union_stack(old, new))
     assert h == pytest.approx({"a": 1.0, "r": 0.7, "c": 0.15})

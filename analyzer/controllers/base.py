@@ -130,6 +130,7 @@ class Controller(Protocol):
 
     levels: ClassVar[frozenset[str]]
     transitions: ClassVar[frozenset[str]]
+    equality_only: ClassVar[bool]  # optional (default False): refuse inequality tasks at load
 
     @classmethod
     def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:

@@ -117,6 +117,7 @@ class ContinuousInverseController:
     name: ClassVar[str] = "continuous_inverse"
     levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"continuous_inverse", "idv"})
+    equality_only: ClassVar[bool] = True
 
     def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
         """Validate the arguments (ValueError naming the offending one) and parse options."""

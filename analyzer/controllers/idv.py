@@ -147,6 +147,7 @@ class IDVController:
     name: ClassVar[str] = "idv"
     levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"idv"})
+    equality_only: ClassVar[bool] = True
 
     def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
         """Validate the arguments (ValueError naming the offending one) and parse options."""

@@ -74,6 +74,7 @@ class LinearBlendController:
     name: ClassVar[str] = "linear"
     levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"linear"})
+    equality_only: ClassVar[bool] = True
 
     def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
         """Validate the arguments (ValueError naming the offending one) and parse options."""

@@ -38,6 +38,7 @@ class NullSpaceController:
     name: ClassVar[str] = "null_space"
     levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"abrupt"})
+    equality_only: ClassVar[bool] = True
 
     def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
         """Validate the arguments (ValueError naming the offending one) and parse options."""

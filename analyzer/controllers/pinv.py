@@ -29,8 +29,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
-from analyzer.schedule import restrict
-from analyzer.stack import Stack, stack_tasks
+from analyzer.stack import Stack, restrict, schedule_activation, stack_tasks
 
 K = TypeVar("K")
 
@@ -364,28 +363,6 @@ def _split_at_anchors(
         else:
             gaps[-1].append(level)
     return gaps, anchors
-
-
-def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float:
-    """Activation of task ``name`` from the schedule alone.
-
-    ``beta`` for a task only in ``new`` (inserted), ``1 - beta`` for a task only in ``old``
-    (removed), 1 for a task in both; beta is clamped to [0, 1]. (The run loop logs the
-    same quantity with its own copy in ``analyzer.simulation``; a controller must not
-    import the run loop.)
-
-    Raises:
-        ValueError: the task is in neither stack.
-    """
-    b = min(max(float(beta), 0.0), 1.0)
-    in_old, in_new = name in stack_tasks(old), name in stack_tasks(new)
-    if in_old and in_new:
-        return 1.0
-    if in_new:
-        return b
-    if in_old:
-        return 1.0 - b
-    raise ValueError(f"task {name!r} is in neither the old nor the new stack")
 
 
 def activations(inp: StepInput, stack: Stack) -> dict[str, float]:
