@@ -33,7 +33,6 @@ on_failure             no         ``hold`` (default: keep the last good command)
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from analyzer.activation import PROFILES
+from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
 from analyzer.stack import Stack, as_stack
 
@@ -50,7 +50,6 @@ LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
 FAILURE_POLICIES = ("hold", "stop")
 
-_MISSING = object()
 _TOP_KEYS = {
     "name",
     "description",
@@ -152,36 +151,28 @@ def load_case(path: str | Path) -> Case:
 
 def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     """Validate an already-parsed case table (see :func:`load_case`)."""
-    v = _Validator(file)
-    unknown = sorted(set(raw) - _TOP_KEYS)
-    if unknown:
-        raise CaseError(file, unknown[0], f"one of {sorted(_TOP_KEYS)}", unknown[0])
-    name = v.string(raw, "name")
-    level = v.choice(raw, "level", LEVELS)
-    duration = v.positive(raw, "duration")
-    dt = v.positive(raw, "dt")
+    top = CaseTable(raw, "", file)
+    top.check_keys(_TOP_KEYS)
+    name = top.string("name")
+    level = top.string("level", LEVELS)
+    duration = top.number("duration", positive=True)
+    dt = top.number("dt", positive=True)
     if dt >= duration:
-        raise CaseError(file, "dt", f"a control period smaller than duration = {duration}", dt)
+        raise top.error("dt", f"a control period smaller than duration = {duration}", dt)
     default_integrator = "euler" if level == "velocity" else "semi_implicit_euler"
-    profile = v.choice(raw, "profile", tuple(PROFILES), default="cubic")
+    profile = top.string("profile", PROFILES, default="cubic")
 
-    initial = v.table(raw, "initial")
-    extra = sorted(set(initial) - {"q", "dq"})
-    if extra:
-        raise CaseError(file, f"initial.{extra[0]}", "only keys q and dq", extra[0])
-    q0 = v.numbers(initial, "q", "initial.q")
-    dq0 = v.numbers(initial, "dq", "initial.dq") if "dq" in initial else None
-    if dq0 is not None and len(dq0) != len(q0):
-        raise CaseError(file, "initial.dq", f"{len(q0)} numbers (as initial.q)", list(dq0))
+    initial = top.table("initial")
+    initial.check_keys({"q", "dq"})
+    q0 = tuple(initial.vector("q"))
+    dq0 = initial.vector("dq", len(q0), default=None)
 
     tasks = raw.get("tasks")
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, dict) for t in tasks):
-        raise CaseError(file, "tasks", "a non-empty array of tables [[tasks]]", tasks)
+        raise top.error("tasks", "a non-empty array of tables [[tasks]]", tasks)
     names: dict[str, int] = {}
     for i, t in enumerate(tasks):
-        tname = t.get("name")
-        if not isinstance(tname, str) or not tname:
-            raise CaseError(file, f"tasks[{i}].name", "a non-empty string", tname)
+        tname = CaseTable(t, f"tasks[{i}]", file).string("name")
         if tname in names:
             raise CaseError(
                 file, f"tasks[{i}].name", f"a unique name (tasks[{names[tname]}])", tname
@@ -189,32 +180,33 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
         names[tname] = i
 
     schedule = _parse_schedule(raw.get("schedule"), file, set(names), profile, duration)
-
-    log = v.table(raw, "log", required=False)
-    tf_rate = float(log.get("tf_rate_hz", 100.0))
-    if not tf_rate > 0:
-        raise CaseError(file, "log.tf_rate_hz", "a positive number", tf_rate)
+    log = _optional_table(top, "log")
+    log.check_keys({"tf_rate_hz"})
     return Case(
         file=file,
         name=name,
-        description=v.string(raw, "description", default=""),
-        robot=_resolve_robot(v.string(raw, "robot"), file),
+        description=top.string("description") if top.has("description") else "",
+        robot=_resolve_robot(top.string("robot"), file),
         level=level,
-        controller=v.string(raw, "controller"),
-        transition=v.string(raw, "transition", default="abrupt"),
+        controller=top.string("controller"),
+        transition=top.string("transition", default="abrupt"),
         duration=duration,
         dt=dt,
-        integrator=v.choice(raw, "integrator", INTEGRATORS, default=default_integrator),
-        on_failure=v.choice(raw, "on_failure", FAILURE_POLICIES, default="hold"),
+        integrator=top.string("integrator", INTEGRATORS, default=default_integrator),
+        on_failure=top.string("on_failure", FAILURE_POLICIES, default="hold"),
         initial_q=q0,
-        initial_dq=dq0,
+        initial_dq=None if dq0 is None else tuple(dq0),
         tasks=tuple(tasks),
         schedule=schedule,
-        controller_options=dict(v.table(raw, "controller_options", required=False)),
-        tf_rate_hz=tf_rate,
-        paper=dict(v.table(raw, "paper", required=False)),
+        controller_options=dict(_optional_table(top, "controller_options").data),
+        tf_rate_hz=log.number("tf_rate_hz", 100.0, positive=True),
+        paper=dict(_optional_table(top, "paper").data),
         raw=dict(raw),
     )
+
+
+def _optional_table(top: CaseTable, name: str) -> CaseTable:
+    return top.table(name) if top.has(name) else CaseTable({}, top.key(name), top.file)
 
 
 def _parse_schedule(
@@ -228,22 +220,16 @@ def _parse_schedule(
         key = f"schedule[{i}]"
         if not isinstance(e, dict):
             raise CaseError(file, key, "a table with t, stack and optional duration", e)
-        extra = sorted(set(e) - {"t", "stack", "duration", "profile"})
-        if extra:
-            raise CaseError(file, f"{key}.{extra[0]}", "only keys t, stack, duration, profile")
-        v = _Validator(file)
-        t = v.number(e, "t", f"{key}.t")
-        dur = v.number(e, "duration", f"{key}.duration", default=0.0)
-        if dur < 0:
-            raise CaseError(file, f"{key}.duration", "a duration >= 0 s", dur)
+        entry = CaseTable(e, key, file)
+        entry.check_keys({"t", "stack", "duration", "profile"})
+        t = entry.number("t", nonnegative=True)
+        dur = entry.number("duration", 0.0, nonnegative=True)
         if i == 0 and t != 0.0:
-            raise CaseError(file, f"{key}.t", "0 for the first schedule entry", t)
+            raise entry.error("t", "0 for the first schedule entry", t)
         if i > 0 and t < busy_until:
-            raise CaseError(
-                file, f"{key}.t", f"a time >= {busy_until} (end of the previous transition)", t
-            )
+            raise entry.error("t", f"a time >= {busy_until} (end of the previous transition)", t)
         if t > duration:
-            raise CaseError(file, f"{key}.t", f"a time within the run duration {duration} s", t)
+            raise entry.error("t", f"a time within the run duration {duration} s", t)
         busy_until = t + dur
         stack = e.get("stack")
         if (
@@ -251,8 +237,8 @@ def _parse_schedule(
             or not all(isinstance(level, list) and level for level in stack)
             or not all(isinstance(n, str) for level in stack for n in level)
         ):
-            raise CaseError(
-                file, f"{key}.stack", 'a list of levels, each a list of task names: [["ee"]]', stack
+            raise entry.error(
+                "stack", 'a list of levels, each a list of task names: [["ee"]]', stack
             )
         seen: set[str] = set()
         for j, level in enumerate(stack):
@@ -267,9 +253,7 @@ def _parse_schedule(
                 if n in seen:
                     raise CaseError(file, f"{key}.stack[{j}]", "each task at most once", n)
                 seen.add(n)
-        prof = e.get("profile", profile)
-        if prof not in PROFILES:
-            raise CaseError(file, f"{key}.profile", f"one of {sorted(PROFILES)}", prof)
+        prof = entry.string("profile", PROFILES, default=profile)
         out.append(ScheduleEntry(t=t, duration=dur, stack=as_stack(stack), profile=prof))
     return tuple(out)
 
@@ -288,68 +272,3 @@ def _resolve_robot(robot: str, file: Path | None) -> Path:
         "an existing URDF file (relative to the case file, then the repo root)",
         robot,
     )
-
-
-class _Validator:
-    """Small typed getters that raise CaseError with the key path."""
-
-    def __init__(self, file: Path | None) -> None:
-        self.file = file
-
-    def _get(self, table: Mapping[str, Any], key: str, path: str, default: Any) -> Any:
-        if key in table:
-            return table[key]
-        if default is _MISSING:
-            raise CaseError(self.file, path, "a value (required key is missing)")
-        return default
-
-    def string(self, table, key, path=None, default=None) -> str:
-        path = path or key
-        val = self._get(table, key, path, _MISSING if default is None else default)
-        if not isinstance(val, str):
-            raise CaseError(self.file, path, "a string", val)
-        return val
-
-    def choice(self, table, key, choices, default=None, path=None) -> str:
-        path = path or key
-        val = self._get(table, key, path, _MISSING if default is None else default)
-        if val not in choices:
-            raise CaseError(self.file, path, f"one of {list(choices)}", val)
-        return val
-
-    def number(self, table, key, path=None, default: Any = None) -> float:
-        path = path or key
-        val = self._get(table, key, path, _MISSING if default is None else default)
-        if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(val):
-            raise CaseError(self.file, path, "a finite number", val)
-        return float(val)
-
-    def positive(self, table, key, path=None) -> float:
-        val = self.number(table, key, path)
-        if val <= 0:
-            raise CaseError(self.file, path or key, "a positive number", val)
-        return val
-
-    def numbers(self, table, key, path=None) -> tuple[float, ...]:
-        path = path or key
-        val = self._get(table, key, path, _MISSING)
-        if (
-            not isinstance(val, list)
-            or not val
-            or not all(
-                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-                for x in val
-            )
-        ):
-            raise CaseError(self.file, path, "a non-empty list of finite numbers", val)
-        return tuple(float(x) for x in val)
-
-    def table(self, table, key, required=True) -> Mapping[str, Any]:
-        if key not in table:
-            if required:
-                raise CaseError(self.file, key, "a table (required key is missing)")
-            return {}
-        val = table[key]
-        if not isinstance(val, dict):
-            raise CaseError(self.file, key, "a table", val)
-        return val

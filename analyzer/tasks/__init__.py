@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
-from analyzer.targets import CaseTable
 from analyzer.tasks.base import COMMON_KEYS, LEVELS, Task, TaskExpressions, check_level
 from analyzer.tasks.frame_orientation import FrameOrientation
 from analyzer.tasks.frame_pose import FramePose

@@ -33,8 +33,9 @@ from typing import Any, ClassVar
 import casadi as ca
 import numpy as np
 
+from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
-from analyzer.targets import CaseTable, Target
+from analyzer.targets import Target
 from analyzer.tasks.state_activation import Activation, Singular
 
 LEVELS = ("velocity", "acceleration", "torque")

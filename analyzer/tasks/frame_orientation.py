@@ -22,7 +22,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.targets import CaseTable
+from analyzer.case_table import CaseTable
 from analyzer.tasks.base import (
     FrameKinematics,
     Gains,

@@ -14,7 +14,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.targets import CaseTable, Target
+from analyzer.case_table import CaseTable
+from analyzer.targets import Target
 from analyzer.tasks.base import (
     FrameKinematics,
     Task,

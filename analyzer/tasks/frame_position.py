@@ -16,7 +16,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.targets import CaseTable, Target, target_from_value
+from analyzer.case_table import CaseTable
+from analyzer.targets import Target, target_from_value
 from analyzer.tasks.base import (
     FrameKinematics,
     Gains,

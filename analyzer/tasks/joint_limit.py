@@ -37,7 +37,7 @@ from typing import Any
 
 import casadi as ca
 
-from analyzer.targets import CaseTable
+from analyzer.case_table import CaseTable
 from analyzer.tasks.base import Task, TaskExpressions, common_fields, joint_index, tracking_law
 from analyzer.tasks.state_activation import parse_activation
 

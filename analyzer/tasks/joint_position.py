@@ -14,7 +14,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.targets import REQUIRED, CaseTable, Target, target_from_value
+from analyzer.case_table import REQUIRED, CaseTable
+from analyzer.targets import Target, target_from_value
 from analyzer.tasks.base import (
     Task,
     TaskExpressions,

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from analyzer.targets import CaseTable
+from analyzer.case_table import CaseTable
 from analyzer.tasks.base import common_fields
 from analyzer.tasks.joint_position import JointPosition, joint_target
 from analyzer.tasks.state_activation import parse_activation

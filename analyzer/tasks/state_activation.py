@@ -14,7 +14,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 from analyzer.activation import distance_buffer, joint_limit_buffer, manipulability_activation
-from analyzer.targets import REQUIRED, CaseTable
+from analyzer.case_table import REQUIRED, CaseTable
 
 ACTIVATION_KINDS: dict[str, tuple[Callable[..., float], tuple[str, ...]]] = {
     "joint_limit_buffer": (joint_limit_buffer, ("lower", "upper", "buffer")),
