@@ -10,6 +10,7 @@ index) to an activation that is 1 where the task must be fully active.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -39,7 +40,11 @@ def smooth_ramp(s: ArrayLike) -> ArrayLike:
     return cubic_spline(s)
 
 
-def tanh_sigmoid(s: ArrayLike, steepness: float = 6.0) -> ArrayLike:
+TANH_STEEPNESS = 6.0
+"""Default steepness k of :func:`tanh_sigmoid`."""
+
+
+def tanh_sigmoid(s: ArrayLike, steepness: float = TANH_STEEPNESS) -> ArrayLike:
     """Hyperbolic-tangent sigmoid rescaled to hit 0 at s = 0 and 1 at s = 1 exactly.
 
     ``h = (tanh(k (s - 1/2)) + tanh(k/2)) / (2 tanh(k/2))`` with ``k = steepness``.
@@ -64,6 +69,42 @@ PROFILES: dict[str, Callable[[ArrayLike], ArrayLike]] = {
     "tanh": tanh_sigmoid,
 }
 """Registry of time profiles by the name used in case files (``profile = "cubic"``)."""
+
+
+def _linear_rates(s: float) -> tuple[float, float]:
+    return (1.0, 0.0) if 0.0 < s < 1.0 else (0.0, 0.0)
+
+
+def _cubic_rates(s: float) -> tuple[float, float]:
+    # h = 3 s^2 - 2 s^3  ->  h' = 6 s (1 - s), h'' = 6 - 12 s  (Kim 2019 Fig. 3 cubic spline)
+    return (6.0 * s * (1.0 - s), 6.0 - 12.0 * s) if 0.0 < s < 1.0 else (0.0, 0.0)
+
+
+def _tanh_rates(s: float) -> tuple[float, float]:
+    if not 0.0 < s < 1.0:
+        return 0.0, 0.0
+    k = TANH_STEEPNESS
+    th = math.tanh(k * (s - 0.5))
+    sech2 = 1.0 - th * th
+    scale = 1.0 / (2.0 * math.tanh(0.5 * k))
+    return scale * k * sech2, scale * (-2.0 * k * k * sech2 * th)
+
+
+PROFILE_RATES: dict[str, Callable[[float], tuple[float, float]]] = {
+    "linear": _linear_rates,
+    "cubic": _cubic_rates,
+    "smooth": _cubic_rates,
+    "tanh": _tanh_rates,
+}
+"""First and second derivatives ``(h'(s), h''(s))`` of each profile of
+:data:`PROFILES` (0 outside the open interval (0, 1), where the
+profiles are clamped). Every profile usable by a target needs an entry here."""
+
+
+def profile_value(name: str, s: float) -> tuple[float, float, float]:
+    """``(h, h', h'')`` of profile ``name`` at normalised time ``s`` (clamped to [0, 1])."""
+    rate, accel = PROFILE_RATES[name](s)
+    return float(PROFILES[name](s)), rate, accel
 
 
 def progress(t: float, t_start: float, duration: float) -> float:

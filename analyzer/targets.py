@@ -32,53 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from analyzer.activation import PROFILES
+from analyzer.activation import PROFILE_RATES, PROFILES, profile_value
 from analyzer.case_table import CaseTable, as_vector
 from analyzer.errors import CaseError
 
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(x_d, ẋ_d, ẍ_d) of one target at one instant."""
-
-# ----------------------------------------------------------------------------- profiles
-
-_TANH_STEEPNESS = 6.0  # the default steepness k of analyzer.activation.tanh_sigmoid
-
-
-def _linear_rates(s: float) -> tuple[float, float]:
-    return (1.0, 0.0) if 0.0 < s < 1.0 else (0.0, 0.0)
-
-
-def _cubic_rates(s: float) -> tuple[float, float]:
-    # h = 3 s^2 - 2 s^3  ->  h' = 6 s (1 - s), h'' = 6 - 12 s  (Kim 2019 Fig. 3 cubic spline)
-    return (6.0 * s * (1.0 - s), 6.0 - 12.0 * s) if 0.0 < s < 1.0 else (0.0, 0.0)
-
-
-def _tanh_rates(s: float) -> tuple[float, float]:
-    if not 0.0 < s < 1.0:
-        return 0.0, 0.0
-    k = _TANH_STEEPNESS
-    th = math.tanh(k * (s - 0.5))
-    sech2 = 1.0 - th * th
-    scale = 1.0 / (2.0 * math.tanh(0.5 * k))
-    return scale * k * sech2, scale * (-2.0 * k * k * sech2 * th)
-
-
-PROFILE_RATES: dict[str, Callable[[float], tuple[float, float]]] = {
-    "linear": _linear_rates,
-    "cubic": _cubic_rates,
-    "smooth": _cubic_rates,
-    "tanh": _tanh_rates,
-}
-"""First and second derivatives ``(h'(s), h''(s))`` of each profile of
-:data:`analyzer.activation.PROFILES` (0 outside the open interval (0, 1), where the
-profiles are clamped). Every profile usable by a target needs an entry here."""
-
-
-def profile_value(name: str, s: float) -> tuple[float, float, float]:
-    """``(h, h', h'')`` of profile ``name`` at normalised time ``s`` (clamped to [0, 1])."""
-    rate, accel = PROFILE_RATES[name](s)
-    return float(PROFILES[name](s)), rate, accel
-
 
 # ------------------------------------------------------------------------------ targets
 
