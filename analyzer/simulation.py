@@ -499,9 +499,10 @@ def _task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[
     activation: dict[str, float] = {}
     for lay in setup.layouts:
         task = setup.tasks[lay.name]
-        r = TaskRows(
-            lay.name, A[lay.rows].copy(), lo[lay.rows].copy(), up[lay.rows].copy(), lay.equality
-        )
+        # a task weight w within its level scales its rows by sqrt(w): the level then
+        # minimises sum_i w_i |slack_i|^2 while every row keeps its own feasible set
+        sw = float(np.sqrt(task.weight))
+        r = TaskRows(lay.name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
         if lay.signal is not None and task.activation is not None:
             activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
         if lay.name in setup.split:
@@ -526,10 +527,11 @@ def _task_messages(setup, state, inp, rows, u, res, val, tgt, err, activation):
         name = lay.name
         level = levels_new.get(name, levels_old.get(name, -1))
         r = rows[name]
-        residual = box_residual(r.A @ u, r.lower, r.upper)
+        sw = float(np.sqrt(setup.tasks[name].weight))  # residuals in the task's own units
+        residual = box_residual(r.A @ u, r.lower, r.upper) / sw
         trunc = float("nan")
         if 0 <= level < len(res.level_commands) and name in levels_new:
-            trunc = box_residual(r.A @ np.asarray(res.level_commands[level]), r.lower, r.upper)
+            trunc = box_residual(r.A @ res.level_commands[level], r.lower, r.upper) / sw
         h = schedule_activation(name, state.old, state.new, state.beta) * activation.get(name, 1.0)
         e = np.asarray(err[lay.dims])
         msgs.append(
