@@ -319,6 +319,24 @@ def _expand(stack: Stack, split: Mapping[str, Any]) -> Stack:
     )
 
 
+def logged_activation(
+    name: str, state: Any, activation: Mapping[str, float], transition: str
+) -> float:
+    """The activation of a task as the controller applies it, for the log.
+
+    Continuous transitions: the schedule activation (beta when inserted, 1 - beta when
+    removed) times the state-driven one. ``transition = "abrupt"``: what an abrupt
+    controller does — a task of the new stack is fully active from the event on, and a
+    state-driven task is fully active as soon as its activation is > 0 (Lee 2012
+    eq. (33)) — so the log shows the 0/1 switching that makes abrupt runs chatter.
+    """
+    h_state = activation.get(name, 1.0)
+    if transition == "abrupt":
+        in_new = any(name in level for level in state.new)
+        return 1.0 if in_new and h_state > 0.0 else 0.0
+    return schedule_activation(name, state.old, state.new, state.beta) * h_state
+
+
 class _Progress:
     """A one-line progress bar on stderr with steps/s and ETA (only on long runs)."""
 
@@ -532,7 +550,7 @@ def _task_messages(setup, state, inp, rows, u, res, val, tgt, err, activation):
         trunc = float("nan")
         if 0 <= level < len(res.level_commands) and name in levels_new:
             trunc = box_residual(r.A @ res.level_commands[level], r.lower, r.upper) / sw
-        h = schedule_activation(name, state.old, state.new, state.beta) * activation.get(name, 1.0)
+        h = logged_activation(name, state, activation, setup.case.transition)
         e = np.asarray(err[lay.dims])
         msgs.append(
             {

@@ -1,0 +1,505 @@
+"""Cascades of level QPs with CasADi conic solvers (Kim 2019 eq. (4), (5), (8)).
+
+Level k of a cascade solves, in x = [u; w_k],
+
+    min  ‖Ω_k^{1/2} w_k‖²  (+ δ ‖u − u_{k−1}‖² on pure levels, see :mod:`.solvers`)
+         (+ ε ‖D u + e − t‖² on the cascade's last level only)
+    s.t. lower_k <= A_k u + w_k <= upper_k
+         lower_i <= A_i u + w_i* <= upper_i            for the higher levels i < k
+
+with Ω_k the optional per-task weights. u = dq at the velocity level (eq. (5)) and ddq at
+the acceleration/torque levels (eq. (8)); the acceleration rows arrive with the drift J̇q̇
+already subtracted by the runner. Paper decision: eq. (7)–(17) print ``J q̇`` where the drift
+``J̇ q̇`` is meant (the task acceleration is J q̈ + J̇ q̇); we read J̇ q̇. At the torque level the
+QP stays in ddq (τ = M ddq + h is implied, eq. (6)), and the damping acts on the torque:
+D = M, e = h, so the last level adds ε ‖M ddq + h − t‖²; elsewhere D = I, e = 0.
+
+Fixed slacks (Kanoun-style, inequality levels included). w_i* is the unique least slack of
+level i. For any u of level i's optimal set, ``w_i(u) = clip(A_i u, lower_i, upper_i) −
+A_i u`` equals w_i*, and the set ``{u : lower_i <= A_i u + w_i(u_i) <= upper_i}`` is that
+optimal set. The engine therefore recomputes every higher level's w_i from the previous
+level's solution u_{k−1} (which lies in all of them): the same numbers in exact arithmetic,
+and the fixed constraints stay consistent to rounding even for linearly dependent rows
+(singular Jacobians), where solver round-off would otherwise make them inconsistent.
+Singular or conflicting levels are absorbed by their slack; nothing is rebuilt per step.
+
+Exactness of the transition endpoints needs the non-final levels to minimise only their
+slack: a damped intermediate level would change the slacks that the lower levels inherit.
+See :mod:`.transitions` for the proof that uses this.
+
+Two execution paths run the same assembly code (:meth:`CascadeEngine.run`, written with
+CasADi operations that accept numbers and symbols alike): ``reference`` calls one conic per
+level from Python with numeric values; ``fused`` builds, once per plan, one MX Function of
+all numeric inputs of a step whose conic calls are embedded, and calls it through
+``Function.buffer()``. Each QP position has its own conic instance (qpOASES hot-starts per
+instance), so the per-step work is copying numbers in and reading statistics out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from analyzer.controllers.hqp.plan import ONE, Block, Level, Offset, Plan
+from analyzer.controllers.hqp.solvers import (
+    QPStatus,
+    make_conic,
+    read_status,
+    stats_memory,
+)
+
+
+@dataclass(frozen=True)
+class QPNode:
+    """One conic solve of a plan (a level of a cascade; shared prefixes are one node).
+
+    Attributes:
+        index: position in the plan's solve order.
+        cascade: the first cascade that uses it (for status messages).
+        level: its level index (0 = highest) in that cascade.
+        levels: that cascade's levels up to and including this one.
+        final: True for a cascade's last (damped) level.
+        target: the damping target of a final level.
+        parent: the node of the same cascade's previous level (None at level 0).
+    """
+
+    index: int
+    cascade: str
+    level: int
+    levels: tuple[Level, ...]
+    final: bool
+    target: tuple[Offset, ...]
+    parent: int | None
+
+
+def qp_nodes(plan: Plan) -> tuple[tuple[QPNode, ...], dict[str, tuple[int, ...]]]:
+    """The plan's unique QPs in solve order, and each cascade's node per level.
+
+    Two cascades share a QP exactly when their levels agree up to it and it is not the last
+    level of one of them (last levels are damped), so the common prefix of the old stack,
+    the new stack and the transition cascade is solved once (Kim 2019 Sec. III-A counts).
+    """
+    nodes: list[QPNode] = []
+    by_key: dict[tuple, int] = {}
+    chains: dict[str, tuple[int, ...]] = {}
+    for cascade in plan.cascades:
+        chain: list[int] = []
+        n = len(cascade.levels)
+        for k in range(n):
+            final = k == n - 1
+            key = (final, cascade.levels[: k + 1], cascade.target if final else ())
+            if key not in by_key:
+                by_key[key] = len(nodes)
+                parent = chain[-1] if chain else None
+                nodes.append(
+                    QPNode(len(nodes), cascade.name, k, key[1], final, key[2], parent)
+                )
+            chain.append(by_key[key])
+        chains[cascade.name] = tuple(chain)
+    return tuple(nodes), chains
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Numeric settings baked into a compiled plan.
+
+    Attributes:
+        nq: size of u.
+        torque: True at the torque level (damping on τ = M u + h).
+        regularization: ε > 0, damping weight of every cascade's last level.
+        proximal: δ >= 0, proximal weight of the pure levels.
+        task_weights: (task, weight) pairs; the slack of a task's rows is weighted by it.
+    """
+
+    nq: int
+    torque: bool
+    regularization: float
+    proximal: float
+    task_weights: tuple[tuple[str, float], ...] = ()
+
+
+def slack(Au: Any, lower: Any, upper: Any) -> Any:
+    """Least slack w with ``lower <= Au + w <= upper`` (componentwise projection)."""
+    return ca.fmin(ca.fmax(Au, lower), upper) - Au
+
+
+@dataclass(frozen=True)
+class Run:
+    """What :meth:`CascadeEngine.run` returns (numbers or symbols).
+
+    Attributes:
+        solutions: final solution of every cascade, by name.
+        node_commands: the solution u of every QP node, in solve order.
+        node_slacks: each node's own slack ``w_k(u_k)``.
+        output_slack: slacks of the output cascade's rows at the command.
+    """
+
+    solutions: Mapping[str, Any]
+    node_commands: tuple[Any, ...]
+    node_slacks: tuple[Any, ...]
+    output_slack: Any
+
+
+SolveQP = Callable[[QPNode, Mapping[str, Any]], Any]
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Stacked rows of one level: matrix, effective bounds and per-row slack weights."""
+
+    A: Any
+    lower: Any
+    upper: Any
+    omega: Any
+
+
+class CascadeEngine:
+    """The level QPs of one plan, assembled from task rows (numbers or CasADi symbols)."""
+
+    def __init__(self, plan: Plan, settings: Settings) -> None:
+        """Index the plan's QPs (no CasADi objects are built here)."""
+        self.plan = plan
+        self.settings = settings
+        self.nodes, self.chains = qp_nodes(plan)
+        self._task_weights = dict(settings.task_weights)
+
+    def run(
+        self,
+        A: Mapping[str, Any],
+        lower: Mapping[str, Any],
+        upper: Mapping[str, Any],
+        weights: Mapping[str, Any],
+        D: Any,
+        e: Any,
+        solve: SolveQP,
+    ) -> Run:
+        """Solve every node in order with ``solve(node, qp)`` and collect the results.
+
+        Args:
+            A, lower, upper: each task's rows, by name.
+            weights: value of every weight named by the plan (β, activations).
+            D, e: mass matrix and bias at the torque level (ignored at the other levels).
+            solve: ``solve(node, {"h", "g", "a", "lba", "uba"}) -> x`` with x = [u; w].
+        """
+        nq = self.settings.nq
+        solutions: dict[str, Any] = {}
+        bounds_cache: dict[Block, tuple[Any, Any]] = {}
+
+        def bounds(block: Block) -> tuple[Any, Any]:
+            # plan.py: sigma [l, u] + A sum_j c_j u*_j on the finite entries, inf kept.
+            if block not in bounds_cache:
+                lo, up = lower[block.task], upper[block.task]
+                shift = 0.0
+                if block.offsets:
+                    ref = sum(c.value(weights) * solutions[n] for c, n in block.offsets)
+                    shift = ca.mtimes(A[block.task], ref)
+                if block.offsets or block.sigma != ONE:
+                    sigma = block.sigma.value(weights)
+                    lo = ca.if_else(ca.fabs(lo) < ca.inf, sigma * lo + shift, lo)
+                    up = ca.if_else(ca.fabs(up) < ca.inf, sigma * up + shift, up)
+                bounds_cache[block] = (lo, up)
+            return bounds_cache[block]
+
+        def rows(level: Level) -> _Rows:
+            pairs = [bounds(b) for b in level]
+            omega = [
+                ca.DM.ones(A[b.task].shape[0]) * self._task_weights.get(b.task, 1.0)
+                for b in level
+            ]
+            return _Rows(
+                ca.vertcat(*[A[b.task] for b in level]),
+                ca.vertcat(*[p[0] for p in pairs]),
+                ca.vertcat(*[p[1] for p in pairs]),
+                ca.vertcat(*omega),
+            )
+
+        for cascade in self.plan.cascades:
+            if not cascade.levels:
+                solutions[cascade.name] = self._free_solution(D, e)
+        owners: dict[int, list[str]] = {}
+        for name, chain in self.chains.items():
+            if chain:
+                owners.setdefault(chain[-1], []).append(name)
+        commands: list[Any] = []
+        slacks: list[Any] = []
+        for node in self.nodes:
+            previous = None if node.parent is None else commands[node.parent]
+            fixed = [self._fixed(rows(level), previous) for level in node.levels[:-1]]
+            current = rows(node.levels[-1])
+            damping = self._damping(node, previous, weights, D, e, solutions)
+            x = solve(node, self._qp(fixed, current, damping))
+            u = x[:nq]
+            commands.append(u)
+            slacks.append(slack(ca.mtimes(current.A, u), current.lower, current.upper))
+            for name in owners.get(node.index, ()):
+                solutions[name] = u
+        output = self.plan.cascade(self.plan.output)
+        u = solutions[output.name]
+        out_slack = [slack(ca.mtimes(r.A, u), r.lower, r.upper) for r in map(rows, output.levels)]
+        return Run(solutions, tuple(commands), tuple(slacks), ca.vertcat(*out_slack))
+
+    def _free_solution(self, D: Any, e: Any) -> Any:
+        """Solution of an empty cascade: the minimiser of the damping alone."""
+        if self.settings.torque:
+            return -ca.solve(D, e)  # tau = M u + h = 0
+        return ca.DM.zeros(self.settings.nq)
+
+    @staticmethod
+    def _fixed(level: _Rows, previous: Any) -> _Rows:
+        """A higher level's rows with its least slack fixed (Kim eq. (5): A u + w* in bounds)."""
+        w = slack(ca.mtimes(level.A, previous), level.lower, level.upper)
+        return _Rows(level.A, level.lower - w, level.upper - w, level.omega)
+
+    def _damping(
+        self,
+        node: QPNode,
+        previous: Any,
+        weights: Mapping[str, Any],
+        D: Any,
+        e: Any,
+        solutions: Mapping[str, Any],
+    ) -> tuple[Any, Any]:
+        """Hessian and gradient in u of the node's u-terms.
+
+        Final level: ε ‖D u + e − t‖² with t = Σ c_j (D u*_j + e) (plan.py); pure levels:
+        δ ‖u − u_prev‖² (u_prev = 0 at level 0), or nothing when δ = 0.
+        """
+        s = self.settings
+        nq = s.nq
+        if not node.final:
+            if s.proximal <= 0.0:
+                return ca.DM(nq, nq), ca.DM.zeros(nq)
+            centre = ca.DM.zeros(nq) if previous is None else previous
+            return 2.0 * s.proximal * ca.DM.eye(nq), -2.0 * s.proximal * centre
+        eps = s.regularization
+        if not s.torque:
+            t = ca.DM.zeros(nq)
+            for coef, name in node.target:
+                t = t + coef.value(weights) * solutions[name]
+            return 2.0 * eps * ca.DM.eye(nq), -2.0 * eps * t
+        t = ca.DM.zeros(nq)
+        for coef, name in node.target:
+            t = t + coef.value(weights) * (ca.mtimes(D, solutions[name]) + e)
+        return 2.0 * eps * ca.mtimes(D.T, D), 2.0 * eps * ca.mtimes(D.T, e - t)
+
+    def _qp(self, fixed: Sequence[_Rows], current: _Rows, damping: tuple[Any, Any]) -> dict:
+        """The conic data {h, g, a, lba, uba} of one node, x = [u; w]."""
+        nq = self.settings.nq
+        hu, gu = damping
+        m = current.A.shape[0]
+        A_f = ca.vertcat(ca.DM(0, nq), *[f.A for f in fixed])
+        mf = A_f.shape[0]
+        return {
+            "h": ca.diagcat(hu, ca.diag(2.0 * current.omega)),
+            "g": ca.vertcat(gu, ca.DM.zeros(m)),
+            "a": ca.vertcat(
+                ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(current.A, ca.DM.eye(m))
+            ),
+            "lba": ca.vertcat(ca.DM(0, 1), *[f.lower for f in fixed], current.lower),
+            "uba": ca.vertcat(ca.DM(0, 1), *[f.upper for f in fixed], current.upper),
+        }
+
+
+# --------------------------------------------------------------------------- compiled plan
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Numeric outcome of one step of a plan.
+
+    Attributes:
+        command: u, the output cascade's solution.
+        node_commands: (n_nodes, nq) solution of every QP node, in solve order.
+        node_slacks: each node's own least slack at its solution.
+        output_slack: slacks of the output cascade's rows at the command.
+        statuses: one :class:`QPStatus` per node.
+        error: a solver exception message, if one was raised.
+    """
+
+    command: np.ndarray
+    node_commands: np.ndarray
+    node_slacks: tuple[np.ndarray, ...]
+    output_slack: np.ndarray
+    statuses: tuple[QPStatus, ...]
+    error: str | None = None
+
+
+class CompiledPlan:
+    """One plan's conics and, in fused mode, its single MX Function, built once.
+
+    Args:
+        plan: the plan.
+        dims: number of rows of every task of the plan.
+        settings: numeric settings.
+        solver: key of :data:`~analyzer.controllers.hqp.solvers.SOLVERS`.
+        solver_options: the user's options, merged into the registry's.
+        mode: ``"fused"`` or ``"reference"``.
+    """
+
+    def __init__(
+        self,
+        plan: Plan,
+        dims: Mapping[str, int],
+        settings: Settings,
+        *,
+        solver: str,
+        solver_options: Mapping[str, Any],
+        mode: str,
+    ) -> None:
+        self.engine = CascadeEngine(plan, settings)
+        self.plan = plan
+        self.settings = settings
+        self.solver = solver
+        self.solver_options = dict(solver_options)
+        self.mode = mode
+        self.tasks = plan.tasks
+        self.dims = {t: int(dims[t]) for t in self.tasks}
+        offsets = np.cumsum([0, *(self.dims[t] for t in self.tasks)])
+        self.slices = {t: slice(offsets[i], offsets[i + 1]) for i, t in enumerate(self.tasks)}
+        self.rows = int(offsets[-1])
+        self.conics: dict[int, ca.Function] = {}
+        self._memory: int | None = None
+        if mode == "fused":
+            self._build_fused()
+
+    @property
+    def nodes(self) -> tuple[QPNode, ...]:
+        """The plan's QP nodes in solve order."""
+        return self.engine.nodes
+
+    def _conic(self, node: QPNode, qp: Mapping[str, Any]) -> ca.Function:
+        if node.index not in self.conics:
+            self.conics[node.index] = make_conic(
+                self.solver,
+                f"hqp_{node.cascade}_{node.level}",
+                ca.Sparsity(qp["h"].sparsity()),
+                ca.Sparsity(qp["a"].sparsity()),
+                posdef=node.final or self.settings.proximal > 0.0,
+                overrides=self.solver_options,
+            )
+        return self.conics[node.index]
+
+    def _call(self, node: QPNode, qp: Mapping[str, Any]) -> Any:
+        conic = self._conic(node, qp)
+        result = conic(
+            h=qp["h"], g=qp["g"], a=qp["a"], lba=qp["lba"], uba=qp["uba"], lbx=-ca.inf, ubx=ca.inf
+        )
+        return result["x"]
+
+    def _build_fused(self) -> None:
+        """One MX Function of all of a step's numbers, evaluated through a buffer."""
+        nq, M = self.settings.nq, self.rows
+        A_in = ca.MX.sym("A", M * nq)
+        lo_in, up_in = ca.MX.sym("lower", M), ca.MX.sym("upper", M)
+        w_in = ca.MX.sym("weights", len(self.plan.weights))
+        D_in, e_in = ca.MX.sym("mass", nq * nq), ca.MX.sym("bias", nq)
+        A_all = ca.reshape(A_in, M, nq)
+        A = {t: A_all[s, :] for t, s in self.slices.items()}
+        lower = {t: lo_in[s] for t, s in self.slices.items()}
+        upper = {t: up_in[s] for t, s in self.slices.items()}
+        weights = {name: w_in[i] for i, name in enumerate(self.plan.weights)}
+        run = self.engine.run(
+            A, lower, upper, weights, ca.reshape(D_in, nq, nq), e_in, self._call
+        )
+        outputs = [
+            run.solutions[self.plan.output],
+            ca.vec(ca.horzcat(*run.node_commands)),
+            ca.vertcat(ca.DM(0, 1), *run.node_slacks),
+            run.output_slack,
+        ]
+        self.function = ca.Function(
+            "hqp_plan",
+            [A_in, lo_in, up_in, w_in, D_in, e_in],
+            outputs,
+            ["A", "lower", "upper", "weights", "mass", "bias"],
+            ["u", "node_u", "node_slack", "output_slack"],
+        )
+        self._inputs = [np.zeros(self.function.nnz_in(i)) for i in range(6)]
+        self._outputs = [np.zeros(self.function.nnz_out(i)) for i in range(4)]
+        self._buffer, self._evaluate = self.function.buffer()  # keep the buffer alive
+        for i, array in enumerate(self._inputs):
+            self._buffer.set_arg(i, memoryview(array))
+        for i, array in enumerate(self._outputs):
+            self._buffer.set_res(i, memoryview(array))
+
+    def solve(
+        self,
+        A: Mapping[str, np.ndarray],
+        lower: Mapping[str, np.ndarray],
+        upper: Mapping[str, np.ndarray],
+        weights: Sequence[float],
+        D: np.ndarray | None,
+        e: np.ndarray | None,
+    ) -> PlanResult:
+        """Evaluate the plan on one step's numbers (``weights`` in ``plan.weights`` order)."""
+        try:
+            return self._solve_fused(A, lower, upper, weights, D, e) if self.mode == "fused" else (
+                self._solve_reference(A, lower, upper, weights, D, e)
+            )
+        except RuntimeError as exc:
+            nq = self.settings.nq
+            nan = np.full(nq, np.nan)
+            return PlanResult(nan, np.full((len(self.nodes), nq), np.nan), (), nan, (), str(exc))
+
+    def _solve_reference(self, A, lower, upper, weights, D, e) -> PlanResult:
+        statuses: dict[int, QPStatus] = {}
+
+        def call(node: QPNode, qp: Mapping[str, Any]) -> Any:
+            x = self._call(node, qp)
+            statuses[node.index] = read_status(self.conics[node.index])
+            return x
+
+        nq = self.settings.nq
+        run = self.engine.run(
+            {t: ca.DM(np.asarray(A[t], float).reshape(-1, nq)) for t in self.tasks},
+            {t: ca.DM(np.asarray(lower[t], float)) for t in self.tasks},
+            {t: ca.DM(np.asarray(upper[t], float)) for t in self.tasks},
+            dict(zip(self.plan.weights, map(float, weights), strict=True)),
+            None if D is None else ca.DM(np.asarray(D, float)),
+            None if e is None else ca.DM(np.asarray(e, float)),
+            call,
+        )
+        return PlanResult(
+            _flat(run.solutions[self.plan.output]),
+            np.array([_flat(u) for u in run.node_commands]).reshape(len(self.nodes), nq),
+            tuple(_flat(w) for w in run.node_slacks),
+            _flat(run.output_slack),
+            tuple(statuses[n.index] for n in self.nodes),
+        )
+
+    def _solve_fused(self, A, lower, upper, weights, D, e) -> PlanResult:
+        nq = self.settings.nq
+        A_in, lo_in, up_in, w_in, D_in, e_in = self._inputs
+        view = A_in.reshape(nq, self.rows)  # column-major (M, nq) == row-major (nq, M)
+        for t, s in self.slices.items():
+            view[:, s] = np.asarray(A[t], float).reshape(-1, nq).T
+            lo_in[s] = lower[t]
+            up_in[s] = upper[t]
+        w_in[:] = weights
+        if D is not None:
+            D_in[:] = np.asarray(D, float).ravel(order="F")
+            e_in[:] = e
+        self._evaluate()
+        if self._memory is None and self.nodes:
+            self._memory = stats_memory(self.conics[self.nodes[0].index])
+        statuses = tuple(read_status(self.conics[n.index], self._memory or 0) for n in self.nodes)
+        u, node_u, node_w, out_w = (array.copy() for array in self._outputs)
+        split = np.cumsum([0, *(self._level_rows(n) for n in self.nodes)])
+        return PlanResult(
+            u,
+            node_u.reshape(len(self.nodes), nq),
+            tuple(node_w[split[i] : split[i + 1]] for i in range(len(self.nodes))),
+            out_w,
+            statuses,
+        )
+
+    def _level_rows(self, node: QPNode) -> int:
+        return sum(self.dims[b.task] for b in node.levels[-1])
+
+
+def _flat(x: Any) -> np.ndarray:
+    return np.asarray(ca.DM(x).full(), float).ravel()

@@ -1,0 +1,565 @@
+"""From the nominal stacks, β and the activations to the set of cascades (Kim 2019 Sec. III).
+
+Notation: S a stack, u*_S its plain cascade's solution (every level minimises its slack
+only, the last one adds the damping ``ε‖D u + e‖²``, see :mod:`.cascade`). A transition
+builds a final cascade C whose rows are the tasks of old ∪ new, each with a *role*:
+
+=========  ====================================  =====================  ====================
+role       bounds in C (Kim eq. (11))            at β = 0               at β = 1
+=========  ====================================  =====================  ====================
+keep       [l, u]                                full                   full
+arrive     β [l, u] + (1 − β) A u*_old(β)        pinned to u*_old       full
+leave      (1 − β) [l, u] + β A u*_new(β)        full                   pinned to u*_new
+pin        A ((1 − β) u*_old(β) + β u*_new(β))   pinned to u*_old       pinned to u*_new
+=========  ====================================  =====================  ====================
+
+u*_old(β) / u*_new(β) are the two reference cascades (the paper's q*_{12i} / q*_{21i}):
+the old stack with its leaving rows scaled by (1 − β) and the new stack with its arriving
+rows scaled by β (no offsets, as eq. (14)–(15)); they equal u*_old at β = 0 and u*_new at
+β = 1. Inserted tasks arrive, removed tasks leave; a kept task that rises over a task that
+was above it (or splits upwards out of its level) arrives, one that only sinks leaves
+(paper-style, so both tasks of a swap are offset as in eq. (17)); the others are kept.
+
+Endpoint lemma (why β = 0 gives u*_old and β = 1 gives u*_new exactly). Let S be the stack
+of the endpoint, and call a row *pinned* when its bounds are ``A u*_S`` (any extra
+constraint satisfied by u*_S with zero slack). Suppose, at that endpoint,
+
+  E1. every full task X of C has all tasks S ranks above it in earlier levels of C (or
+      pinned in its level), and each of its S-level mates full in its own level or pinned
+      in an earlier one; every row of C that is not an S task is pinned;
+  E2. either the last level L of S is full in C's last level and C's damping target is
+      S's own (towards 0), or no task of L is full anywhere and C's target is
+      ``D u*_S + e`` (damping towards the reference, "prox").
+
+Then the solution of C is u*_S. Proof by induction over C's levels: the feasible set of a
+level of C is contained in the feasible set that S's level of the same task sees (E1: all
+its S-superiors are constrained at least as tightly, by their S-slacks or by pins), and it
+contains u*_S (pins are satisfied by u*_S). A pure level's slack is unique, so the minimum
+over the subset, attained at u*_S, is S's slack; pinned rows have slack 0 at u*_S. At the
+last level, in case (a) u*_S minimises ``‖w_L‖² + ε‖D u + e‖²`` over a superset and is
+feasible, hence optimal, and unique by strict convexity; in case (b) every row of the last
+level has its least slack at u*_S (S's non-last levels are pure) and the prox term is 0
+there, so u*_S is the unique minimiser. □ The damping in the last level of S is what makes
+E2 necessary: S's last slack is damped, not minimal, so L may not be solved as a pure
+level of C. When the construction would leave L full in a non-final level of C, L's tasks
+are switched to "arrive" (at β = 0) or "leave" (at β = 1), i.e. the last level transitions
+too ("keep" → "arrive"/"leave", "leave"/"arrive" → "pin"). Both references and C are
+damped in their last level only; every other level minimises its slack alone (plus the
+solver's tiny proximal term, see :mod:`.solvers`). :func:`endpoint_violation` checks E1/E2
+on any construction.
+
+QP counts (k = 1-based level, common prefixes solved once). The cascade of old, of new and
+C share the levels above the first changed one.
+
+* insertion at level k of a stack that becomes n levels: 2n − k (old below the prefix:
+  n − k, C: n − k + 1); inserting below the last level (k = n) costs n + 1, because the
+  old last level must arrive too (E2). Removal: the same with n the old size.
+* replacement of level k of N levels: 3N − 2k + 3 (both references run from level k, C has
+  the removed and the new task as two levels). For two tasks (N = k = 1) this is the
+  paper's "four". Paper decision: the paper's general count 2n − k + 1 contradicts its own
+  two-task example under n = N (it gives 2); read with n = N + 1 (the tasks of eq. (16),
+  both the replaced and the replacing one) it equals ours when the replaced task is the
+  lowest (k = N). With N − k levels below the replaced one, both references must contain
+  those levels, else the pinned rows at one endpoint are the offsets of a truncated
+  cascade and that endpoint is off; this costs N − k more QPs than the paper's formula.
+  Eq. (16) is garbled (both offsets read q*_{ki}); we read the removed task's offset as the
+  new-stack reference and the inserted task's as the old-stack reference, as in eq. (13).
+* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks). Kim's
+  eq. (17) keeps the old order with T1 leaving and T2 arriving; we write C in the new
+  order (T2 arriving above T1 leaving), which needs the same QPs; for a swap of the last
+  two levels the old order would violate E2 (the last level of the new stack, T1, would be
+  solved in a pure level) while the new order satisfies it with prox damping.
+* general reorders (non-consecutive swaps, cyclic permutations) and several simultaneous
+  events use the same rule; the count is |prefix| + |old below prefix| + |new below
+  prefix| + |C below prefix| with unused references dropped.
+
+State-driven activations (joint-limit buffer, distance, manipulability) act on tasks that
+stay in the stack. A task T with 0 < h < 1 is inserted with weight h relative to the same
+cascade without T (Kim eq. (11) with β = h): for the set P of partial tasks, every subset
+Q ⊆ P gets its own copy of the cascades with the tasks of Q inserted, each T blended
+towards the copy for Q \\ {T}; by the lemma h_T = 0 reproduces the construction without T
+for every other activation, so the plan may drop T there without a jump. h = 1 tasks are
+plain rows (no extra QPs). A partial task alone below every other level is handled like a
+schedule insertion at the bottom (the level above it is blended too, with prox damping);
+two such nested cases are rejected as unsupported rather than approximated. During a
+schedule event, state-driven tasks that stay in both stacks are inserted on top of the
+event's construction (computed without them) so that their activation stays continuous;
+state-driven tasks that the event inserts, removes or moves enter the event's construction
+as ordinary tasks (present iff h > 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from itertools import combinations
+
+from analyzer.controllers.hqp.plan import (
+    ONE,
+    ZERO,
+    Block,
+    CascadeSpec,
+    Offset,
+    Plan,
+    complement,
+    weight,
+)
+from analyzer.stack import Stack, level_of, stack_tasks
+
+BETA = "beta"
+OLD = "old"
+NEW = "new"
+FINAL = "final"
+KEEP, ARRIVE, LEAVE, PIN = "keep", "arrive", "leave", "pin"
+FULL_AT_START = frozenset({KEEP, LEAVE})
+FULL_AT_END = frozenset({KEEP, ARRIVE})
+
+
+class UnsupportedTransitionError(ValueError):
+    """The requested change of stack has no construction with exact endpoints here."""
+
+
+def activation_weight(task: str) -> str:
+    """Name of the weight parameter carrying the state-driven activation of ``task``."""
+    return f"h:{task}"
+
+
+def _restrict(stack: Stack, keep: Iterable[str]) -> Stack:
+    """``stack`` with only the tasks in ``keep`` (empty levels dropped)."""
+    keep = set(keep)
+    levels = (tuple(t for t in level if t in keep) for level in stack)
+    return tuple(level for level in levels if level)
+
+
+def _sign(x: int) -> int:
+    return (x > 0) - (x < 0)
+
+
+# --------------------------------------------------------------------------- roles
+
+
+def schedule_roles(old: Stack, new: Stack) -> dict[str, str]:
+    """Role of every task of old ∪ new before the last-level rule (see module docstring).
+
+    A kept task *rises* if some kept task that was strictly above it is now at or below its
+    level, or a mate of its old level is now strictly below it; it *sinks* in the mirrored
+    case. Rising tasks arrive; tasks that only sink leave, unless their new level also holds
+    a task that is full at β = 1 (a pinned row next to a full mate of the same level would
+    not reproduce the new stack, see E1), in which case they are kept.
+    """
+    lo, ln = level_of(old), level_of(new)
+    kept = [t for t in stack_tasks(new) if t in lo]
+
+    def rises(t: str) -> bool:
+        return any(
+            (lo[y] < lo[t] and ln[y] >= ln[t]) or (lo[y] == lo[t] and ln[y] > ln[t])
+            for y in kept
+            if y != t
+        )
+
+    def sinks(t: str) -> bool:
+        return any(
+            (lo[y] > lo[t] and ln[y] <= ln[t]) or (lo[y] == lo[t] and ln[y] < ln[t])
+            for y in kept
+            if y != t
+        )
+
+    roles = {t: ARRIVE for t in stack_tasks(new) if t not in lo}
+    roles.update({t: LEAVE for t in stack_tasks(old) if t not in ln})
+    for t in kept:
+        roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
+    for level in new:
+        if any(roles[t] != LEAVE for t in level):
+            roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
+    return roles
+
+
+def final_layout(old: Stack, new: Stack, roles: Mapping[str, str]) -> list[list[str]]:
+    """Levels of the final cascade C: the new stack's levels plus the removed tasks.
+
+    A removed task joins the level of its old mates that are full at β = 0 (they share one
+    new level, else one of them would rise); without such mates the removed tasks of one old
+    level form their own level, placed right below the last level holding a task that was
+    above them (or an old mate), as high as the old order allows (Kim eq. (13) puts the
+    replaced task above the replacing one).
+
+    Raises:
+        UnsupportedTransitionError: a removed task cannot be placed between its old superiors
+            and its old inferiors that are full at β = 0.
+    """
+    lo, ln = level_of(old), level_of(new)
+    levels = [list(level) for level in new]
+    for j, old_level in enumerate(old):
+        removed = [t for t in old_level if t not in ln]
+        if not removed:
+            continue
+        mates = {t for t in old_level if t in ln and roles[t] in FULL_AT_START}
+        where = {i for i, level in enumerate(levels) for t in level if t in mates}
+        if len(where) == 1:
+            levels[where.pop()].extend(removed)
+            continue
+        above = [i for i, level in enumerate(levels) for t in level if lo.get(t, j + 1) <= j]
+        below = [
+            i
+            for i, level in enumerate(levels)
+            for t in level
+            if lo.get(t, -1) > j and roles[t] in FULL_AT_START
+        ]
+        position = max(above, default=-1) + 1
+        if below and min(below) < position:
+            raise UnsupportedTransitionError(
+                f"removed task(s) {removed} cannot be placed below their old superiors "
+                "and above their old inferiors in the new order"
+            )
+        levels.insert(position, removed)
+    return levels
+
+
+def _level_index(levels: list[list[str]]) -> dict[str, int]:
+    return {t: i for i, level in enumerate(levels) for t in level}
+
+
+def last_level_rule(
+    old: Stack, new: Stack, levels: list[list[str]], roles: dict[str, str]
+) -> tuple[bool, bool]:
+    """Apply E2 (module docstring) in place to ``roles``; return (zero target at β = 0, at 1).
+
+    At each endpoint, the last level of that endpoint's stack must be full in C's last level
+    (target: damping towards 0 as in the plain cascade) or pinned everywhere (target: prox
+    towards the reference). Otherwise its full tasks are pinned at that endpoint.
+    """
+    where = _level_index(levels)
+    last = len(levels) - 1
+
+    def endpoint(stack: Stack, full: frozenset[str], pin_as: Mapping[str, str]) -> bool:
+        if not stack:
+            return False
+        tail = stack[-1]
+        full_tasks = [t for t in tail if roles[t] in full]
+        if not full_tasks:
+            return False
+        if all(where[t] == last for t in full_tasks) and all(
+            where[t] < last for t in tail if roles[t] not in full
+        ):
+            return True
+        for t in full_tasks:
+            roles[t] = pin_as[roles[t]]
+        return False
+
+    zero_start = endpoint(old, FULL_AT_START, {KEEP: ARRIVE, LEAVE: PIN})
+    zero_end = endpoint(new, FULL_AT_END, {KEEP: LEAVE, ARRIVE: PIN})
+    return zero_start, zero_end
+
+
+# --------------------------------------------------------------------------- blocks
+
+_C_BLOCK = {
+    KEEP: lambda t: Block(t),
+    ARRIVE: lambda t: Block(t, weight(BETA), ((complement(BETA), OLD),)),
+    LEAVE: lambda t: Block(t, complement(BETA), ((weight(BETA), NEW),)),
+    PIN: lambda t: Block(t, ZERO, ((complement(BETA), OLD), (weight(BETA), NEW))),
+}
+
+
+def _reference_block(task: str, role: str, side: str) -> Block:
+    """A task's block in the old (``side=OLD``) or new reference cascade (eq. (14)–(15))."""
+    if side == OLD and role in (LEAVE, PIN):
+        return Block(task, complement(BETA))
+    if side == NEW and role in (ARRIVE, PIN):
+        return Block(task, weight(BETA))
+    return Block(task)
+
+
+def _cascade(name: str, levels: Iterable[Iterable[Block]], target=()) -> CascadeSpec:
+    return CascadeSpec(name, tuple(tuple(level) for level in levels), tuple(target))
+
+
+def plain_cascade(name: str, stack: Stack) -> CascadeSpec:
+    """The plain cascade of ``stack`` (Kim eq. (5)/(8)): every row is its task."""
+    return _cascade(name, ([Block(t) for t in level] for level in stack))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The construction of one schedule event, before state-driven insertions.
+
+    Attributes:
+        old, new: the stacks of the event (tasks absent at this step removed).
+        roles: role of every task of old ∪ new (after the last-level rule).
+        layout: levels (task names) of the final cascade C.
+        cascades: the cascades, references first, C (named ``final``) last.
+    """
+
+    old: Stack
+    new: Stack
+    roles: Mapping[str, str]
+    layout: tuple[tuple[str, ...], ...]
+    cascades: tuple[CascadeSpec, ...]
+
+
+def schedule_construction(old: Stack, new: Stack) -> Schedule:
+    """Roles, layout and cascades of the event ``old -> new`` (see module docstring).
+
+    Raises:
+        UnsupportedTransitionError: no construction satisfying E1/E2 was found.
+    """
+    roles = schedule_roles(old, new)
+    layout = final_layout(old, new, roles)
+    zero_start, zero_end = last_level_rule(old, new, layout, roles)
+    target: list[Offset] = []
+    if not zero_start:
+        target.append((complement(BETA), OLD))
+    if not zero_end:
+        target.append((weight(BETA), NEW))
+    final = _cascade(FINAL, ([_C_BLOCK[roles[t]](t) for t in level] for level in layout), target)
+    refs = final.references()
+    cascades = [
+        _cascade(side, ([_reference_block(t, roles[t], side) for t in level] for level in stack))
+        for side, stack in ((OLD, old), (NEW, new))
+        if side in refs
+    ]
+    schedule = Schedule(old, new, roles, tuple(map(tuple, layout)), (*cascades, final))
+    for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
+        reason = endpoint_violation(final, stack, {BETA: beta}, ref)
+        if reason:
+            raise UnsupportedTransitionError(f"at beta = {beta:g}: {reason}")
+    return schedule
+
+
+# --------------------------------------------------------------------------- endpoint check
+
+
+def endpoint_violation(
+    cascade: CascadeSpec, stack: Stack, weights: Mapping[str, float], exact: str
+) -> str | None:
+    """Why ``cascade`` would not reproduce ``stack``'s solution at ``weights``, or None.
+
+    Checks conditions E1 and E2 of the module docstring, where ``exact`` is the name of the
+    cascade whose solution equals u*_stack at these weights (the pinning reference).
+    """
+    state: dict[str, str] = {}
+    where: dict[str, int] = {}
+    for i, level in enumerate(cascade.levels):
+        for block in level:
+            sigma = block.sigma.value(weights)
+            offsets: dict[str, float] = {}
+            for coef, name in block.offsets:
+                offsets[name] = offsets.get(name, 0.0) + coef.value(weights)
+            if abs(sigma - 1.0) < 1e-12 and all(abs(c) < 1e-12 for c in offsets.values()):
+                state[block.task] = "full"
+            elif abs(sigma) < 1e-12 and all(
+                abs(c - (name == exact)) < 1e-12 for name, c in offsets.items()
+            ) and exact in offsets:
+                state[block.task] = "pinned"
+            else:
+                return f"task {block.task!r} is neither full nor pinned to {exact!r}"
+            where[block.task] = i
+    rank = level_of(stack)
+    for task in where:
+        if task not in rank and state[task] != "pinned":
+            return f"task {task!r} is not in the stack but is not pinned"
+    for task in rank:
+        if task not in where:
+            return f"task {task!r} of the stack is missing"
+    for x, c in where.items():
+        if state[x] != "full":
+            continue
+        for y, r in rank.items():
+            if y == x:
+                continue
+            if r < rank[x] and not (where[y] < c or (where[y] == c and state[y] == "pinned")):
+                return f"task {y!r} ranks above {x!r} but is not solved before it"
+            if r == rank[x] and not (
+                (where[y] == c and state[y] == "full") or (where[y] < c and state[y] == "pinned")
+            ):
+                return f"task {y!r} shares a level with {x!r} but is not solved with it"
+    prox = {name: 0.0 for _, name in cascade.target}
+    for coef, name in cascade.target:
+        prox[name] += coef.value(weights)
+    toward_zero = all(abs(c) < 1e-12 for c in prox.values())
+    toward_exact = abs(prox.get(exact, 0.0) - 1.0) < 1e-12 and all(
+        abs(c) < 1e-12 for n, c in prox.items() if n != exact
+    )
+    if not stack:
+        return None if toward_zero or toward_exact else "damping target is not exact"
+    tail_full = [t for t in stack[-1] if state[t] == "full"]
+    last = len(cascade.levels) - 1
+    if tail_full:
+        if any(where[t] != last for t in tail_full):
+            return "the stack's last level is solved in a pure (undamped) level"
+        return None if toward_zero else "damping target is not the plain one"
+    return None if toward_exact else "damping target is not the reference solution"
+
+
+# --------------------------------------------------------------------------- state-driven
+
+
+def _subset_name(base: str, subset: frozenset[str]) -> str:
+    return base if not subset else f"{base}[{','.join(sorted(subset))}]"
+
+
+def _in_place(task: str, old: Stack, new: Stack) -> bool:
+    lo, ln = level_of(old), level_of(new)
+    return all(
+        _sign(lo[y] - lo[task]) == _sign(ln[y] - ln[task]) for y in lo if y in ln and y != task
+    )
+
+
+def _insert_levels(
+    base_levels: tuple[tuple[Block, ...], ...],
+    layout: list[list[str]],
+    blocks: Mapping[str, Block],
+) -> list[list[Block]]:
+    """Blocks laid out as ``layout``: base tasks from ``base_levels``, others from ``blocks``."""
+    base = {b.task: b for level in base_levels for b in level}
+    return [[base.get(t) or blocks[t] for t in level] for level in layout]
+
+
+def _with_state_tasks(
+    cascade: CascadeSpec,
+    layout: list[list[str]],
+    subset: frozenset[str],
+    full: frozenset[str],
+    names: Mapping[str, str],
+) -> CascadeSpec:
+    """Copy of ``cascade`` for the subset ``subset`` of partial tasks (module docstring).
+
+    ``layout`` is the level layout with every task of ``subset`` ∪ ``full`` included;
+    ``names`` maps base cascade names to their copies for this subset.
+
+    Raises:
+        UnsupportedTransitionError: a block would need two blends (nested bottom insertions).
+    """
+    name = _subset_name(cascade.name, subset)
+    inserted = {t: Block(t) for t in full}
+    for t in subset:
+        reference = _subset_name(cascade.name, subset - {t})
+        inserted[t] = Block(t).blended(activation_weight(t), reference)
+    base_levels = tuple(tuple(b.renamed(names) for b in level) for level in cascade.levels)
+    levels = _insert_levels(base_levels, layout, inserted)
+    target = tuple((c, names.get(n, n)) for c, n in cascade.target)
+    bottom = levels[-1][0].task if len(levels) > 1 and len(levels[-1]) == 1 else None
+    if bottom in subset:
+        above = levels[-2]
+        if any(b.task in subset for b in above):
+            raise UnsupportedTransitionError(
+                f"partial task {bottom!r} is alone below another partial task's level"
+            )
+        reference = _subset_name(cascade.name, subset - {bottom})
+        levels[-2] = [b.blended(activation_weight(bottom), reference) for b in above]
+        target = ((complement(activation_weight(bottom)), reference),)
+    return _cascade(name, levels, target)
+
+
+def _layouts(
+    schedule: Schedule, old: Stack, new: Stack, present: frozenset[str]
+) -> dict[str, list[list[str]]]:
+    """Level layouts of the old reference, new reference and C with ``present`` tasks."""
+    roles = {**schedule.roles, **{t: KEEP for t in present if t not in schedule.roles}}
+    old_q, new_q = _restrict(old, set(schedule.roles) | present), _restrict(new, roles)
+    layout = final_layout(old_q, new_q, roles)
+    base = set(schedule.roles)
+    if [[t for t in level if t in base] for level in layout if set(level) & base] != [
+        list(level) for level in schedule.layout
+    ]:
+        raise UnsupportedTransitionError("state-driven tasks change the order of the event's levels")
+    return {OLD: [list(v) for v in old_q], NEW: [list(v) for v in new_q], FINAL: layout}
+
+
+def build_plan(
+    old: Stack,
+    new: Stack,
+    *,
+    in_transition: bool,
+    partial: Iterable[str] = (),
+    state_full: Iterable[str] = (),
+) -> Plan:
+    """The plan of one step.
+
+    Args:
+        old, new: nominal stacks restricted to the tasks present at this step (activation > 0).
+        in_transition: True to build the schedule event ``old -> new`` (transition "hqp"
+            while 0 <= β < 1 and the stacks differ); False solves the plain cascade of ``new``.
+        partial: state-driven tasks of both stacks with 0 < h < 1.
+        state_full: state-driven tasks of both stacks with h = 1 (inserted on top of the
+            event's construction during an event, plain rows otherwise).
+
+    Returns:
+        The plan; the weight vector order is ``beta`` (if in transition) then one
+        ``h:<task>`` per partial task, sorted by task name.
+
+    Raises:
+        UnsupportedTransitionError: the event or the activations have no exact construction here.
+    """
+    partial = frozenset(partial)
+    state_full = frozenset(state_full) if in_transition else frozenset()
+    outer = partial | state_full
+    for t in sorted(outer):
+        if in_transition and not _in_place(t, old, new):
+            raise UnsupportedTransitionError(f"state-driven task {t!r} changes priority in the event")
+    base_old, base_new = _restrict(old, set(stack_tasks(old)) - outer), None
+    base_new = _restrict(new, set(stack_tasks(new)) - outer)
+    if in_transition and base_old != base_new:
+        schedule = schedule_construction(base_old, base_new)
+    else:
+        roles = {t: KEEP for t in stack_tasks(base_new)}
+        layout = tuple(base_new)
+        schedule = Schedule(base_new, base_new, roles, layout, (plain_cascade(FINAL, base_new),))
+        old = new
+    cascades: list[CascadeSpec] = []
+    for size in range(len(partial) + 1):
+        for subset in map(frozenset, combinations(sorted(partial), size)):
+            present = subset | state_full
+            layouts = _layouts(schedule, old, new, present)
+            names = {c.name: _subset_name(c.name, subset) for c in schedule.cascades}
+            cascades.extend(
+                _with_state_tasks(c, layouts[c.name], subset, state_full, names)
+                for c in schedule.cascades
+            )
+    output = _subset_name(FINAL, partial)
+    weights = ((BETA,) if len(schedule.cascades) > 1 else ()) + tuple(
+        activation_weight(t) for t in sorted(partial)
+    )
+    plan = Plan(tuple(cascades), output, weights)
+    _check_full_activation(plan, schedule, old, new, outer)
+    return plan
+
+
+def _check_full_activation(
+    plan: Plan, schedule: Schedule, old: Stack, new: Stack, outer: frozenset[str]
+) -> None:
+    """E1/E2 at β ∈ {0, 1} with every state-driven task fully active (h = 1).
+
+    Raises:
+        UnsupportedTransitionError: an endpoint would not be reproduced.
+    """
+    if len(schedule.cascades) == 1:
+        return
+    final = plan.cascade(plan.output)
+    ones = {w: 1.0 for w in plan.weights}
+    present = set(schedule.roles) | outer
+    exact = {OLD: plan.output.replace(FINAL, OLD, 1), NEW: plan.output.replace(FINAL, NEW, 1)}
+    for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
+        stack = _restrict(stack, present)
+        reason = endpoint_violation(final, stack, {**ones, BETA: beta}, exact[ref])
+        if reason:
+            raise UnsupportedTransitionError(f"at beta = {beta:g} with activations 1: {reason}")
+
+
+__all__ = [
+    "BETA",
+    "FINAL",
+    "NEW",
+    "OLD",
+    "ONE",
+    "Schedule",
+    "UnsupportedTransitionError",
+    "activation_weight",
+    "build_plan",
+    "endpoint_violation",
+    "final_layout",
+    "last_level_rule",
+    "plain_cascade",
+    "schedule_construction",
+    "schedule_roles",
+]
