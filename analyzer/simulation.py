@@ -125,12 +125,6 @@ def _compile(f: ca.Function, codegen: bool) -> ca.Function:
     return maybe_compile(f, codegen)
 
 
-def _safe_name(name: str) -> str:
-    from analyzer.codegen import c_tag
-
-    return c_tag(name)
-
-
 def prepare(case: Case, *, codegen: bool = True) -> Setup:
     """Build the model, tasks, controller and compiled evaluation of a case.
 
@@ -226,7 +220,12 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
 
 
 def _build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codegen: bool):
-    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h])."""
+    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h]).
+
+    The generated Functions have fixed names (``task_eval``, ``dynamics``, ``link_poses``):
+    the compiled-library cache is keyed by the generated C, so two cases (or two runs of
+    one case with another duration) with the same expressions share one library.
+    """
     nq = model.nq
     q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq)
     n_params = sum(t.n_params for t in tasks.values())
@@ -268,7 +267,7 @@ def _build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codeg
         outs += [model.mass_matrix()(q), model.bias_forces()(q, dq)]
         names += ["M", "h"]
         dyn = ca.Function(
-            f"{_safe_name(case.name)}_dyn",
+            "dynamics",
             [q, dq],
             [model.mass_matrix()(q), model.bias_forces()(q, dq)],
             ["q", "dq"],
@@ -276,7 +275,7 @@ def _build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codeg
         )
         dynamics = CompiledEvaluator(_compile(dyn, codegen))
     f = ca.Function(
-        f"{_safe_name(case.name)}_tasks",
+        "task_eval",
         [q, dq, p],
         [ca.densify(o) for o in outs],
         ["q", "dq", "p"],
@@ -289,7 +288,7 @@ def _build_link_poses(case: Case, model: Any, codegen: bool):
     q = ca.SX.sym("q", model.nq)
     links = list(model.link_names)
     f = ca.Function(
-        f"{_safe_name(case.name)}_poses",
+        "link_poses",
         [q],
         [ca.horzcat(*[model.frame_pose(n)(q) for n in links])],
         ["q"],

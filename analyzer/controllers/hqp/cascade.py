@@ -95,9 +95,7 @@ def qp_nodes(plan: Plan) -> tuple[tuple[QPNode, ...], dict[str, tuple[int, ...]]
             if key not in by_key:
                 by_key[key] = len(nodes)
                 parent = chain[-1] if chain else None
-                nodes.append(
-                    QPNode(len(nodes), cascade.name, k, key[1], final, key[2], parent)
-                )
+                nodes.append(QPNode(len(nodes), cascade.name, k, key[1], final, key[2], parent))
             chain.append(by_key[key])
         chains[cascade.name] = tuple(chain)
     return tuple(nodes), chains
@@ -207,8 +205,7 @@ class CascadeEngine:
         def rows(level: Level) -> _Rows:
             pairs = [bounds(b) for b in level]
             omega = [
-                ca.DM.ones(A[b.task].shape[0]) * self._task_weights.get(b.task, 1.0)
-                for b in level
+                ca.DM.ones(A[b.task].shape[0]) * self._task_weights.get(b.task, 1.0) for b in level
             ]
             return _Rows(
                 ca.vertcat(*[A[b.task] for b in level]),
@@ -296,9 +293,7 @@ class CascadeEngine:
         return {
             "h": ca.diagcat(hu, ca.diag(2.0 * current.omega)),
             "g": ca.vertcat(gu, ca.DM.zeros(m)),
-            "a": ca.vertcat(
-                ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(current.A, ca.DM.eye(m))
-            ),
+            "a": ca.vertcat(ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(current.A, ca.DM.eye(m))),
             "lba": ca.vertcat(ca.DM(0, 1), *[f.lower for f in fixed], current.lower),
             "uba": ca.vertcat(ca.DM(0, 1), *[f.upper for f in fixed], current.upper),
         }
@@ -402,9 +397,7 @@ class CompiledPlan:
         lower = {t: lo_in[s] for t, s in self.slices.items()}
         upper = {t: up_in[s] for t, s in self.slices.items()}
         weights = {name: w_in[i] for i, name in enumerate(self.plan.weights)}
-        run = self.engine.run(
-            A, lower, upper, weights, ca.reshape(D_in, nq, nq), e_in, self._call
-        )
+        run = self.engine.run(A, lower, upper, weights, ca.reshape(D_in, nq, nq), e_in, self._call)
         outputs = [
             run.solutions[self.plan.output],
             ca.vec(ca.horzcat(*run.node_commands)),
@@ -437,8 +430,10 @@ class CompiledPlan:
     ) -> PlanResult:
         """Evaluate the plan on one step's numbers (``weights`` in ``plan.weights`` order)."""
         try:
-            return self._solve_fused(A, lower, upper, weights, D, e) if self.mode == "fused" else (
-                self._solve_reference(A, lower, upper, weights, D, e)
+            return (
+                self._solve_fused(A, lower, upper, weights, D, e)
+                if self.mode == "fused"
+                else (self._solve_reference(A, lower, upper, weights, D, e))
             )
         except RuntimeError as exc:
             nq = self.settings.nq

@@ -347,9 +347,11 @@ def endpoint_violation(
                 offsets[name] = offsets.get(name, 0.0) + coef.value(weights)
             if abs(sigma - 1.0) < 1e-12 and all(abs(c) < 1e-12 for c in offsets.values()):
                 state[block.task] = "full"
-            elif abs(sigma) < 1e-12 and all(
-                abs(c - (name == exact)) < 1e-12 for name, c in offsets.items()
-            ) and exact in offsets:
+            elif (
+                abs(sigma) < 1e-12
+                and all(abs(c - (name == exact)) < 1e-12 for name, c in offsets.items())
+                and exact in offsets
+            ):
                 state[block.task] = "pinned"
             else:
                 return f"task {block.task!r} is neither full nor pinned to {exact!r}"
@@ -462,7 +464,7 @@ def _layouts(
     if [[t for t in level if t in base] for level in layout if set(level) & base] != [
         list(level) for level in schedule.layout
     ]:
-        raise UnsupportedTransitionError("state-driven tasks change the order of the event's levels")
+        raise UnsupportedTransitionError("state-driven tasks reorder the event's levels")
     return {OLD: [list(v) for v in old_q], NEW: [list(v) for v in new_q], FINAL: layout}
 
 
@@ -496,8 +498,8 @@ def build_plan(
     outer = partial | state_full
     for t in sorted(outer):
         if in_transition and not _in_place(t, old, new):
-            raise UnsupportedTransitionError(f"state-driven task {t!r} changes priority in the event")
-    base_old, base_new = _restrict(old, set(stack_tasks(old)) - outer), None
+            raise UnsupportedTransitionError(f"state-driven task {t!r} moves in the event")
+    base_old = _restrict(old, set(stack_tasks(old)) - outer)
     base_new = _restrict(new, set(stack_tasks(new)) - outer)
     if in_transition and base_old != base_new:
         schedule = schedule_construction(base_old, base_new)
