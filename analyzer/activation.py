@@ -35,6 +35,18 @@ def cubic_spline(s: ArrayLike) -> ArrayLike:
     return s * s * (3.0 - 2.0 * s)
 
 
+def quintic(s: ArrayLike) -> ArrayLike:
+    """Quintic (minimum-jerk) ramp ``h = 10 s^3 - 15 s^4 + 6 s^5``.
+
+    Value, first and second derivatives are continuous at s = 0 and s = 1 (h' = h'' = 0
+    there). Used for reference trajectories at the acceleration/torque level, where a
+    cubic's jump of h'' at the endpoints is a jump of the feed-forward acceleration and so
+    of the torque, which would be mistaken for a transition jump.
+    """
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
 def smooth_ramp(s: ArrayLike) -> ArrayLike:
     """Alias of :func:`cubic_spline`: the smooth ramp used for schedule transitions."""
     return cubic_spline(s)
@@ -65,6 +77,7 @@ def step(s: ArrayLike) -> ArrayLike:
 PROFILES: dict[str, Callable[[ArrayLike], ArrayLike]] = {
     "linear": linear_ramp,
     "cubic": cubic_spline,
+    "quintic": quintic,
     "smooth": smooth_ramp,
     "tanh": tanh_sigmoid,
 }
@@ -80,6 +93,11 @@ def _cubic_rates(s: float) -> tuple[float, float]:
     return (6.0 * s * (1.0 - s), 6.0 - 12.0 * s) if 0.0 < s < 1.0 else (0.0, 0.0)
 
 
+def _quintic_rates(s: float) -> tuple[float, float]:
+    # h' = 30 s^2 (1 - s)^2, h'' = 60 s (1 - s) (1 - 2 s)
+    return (30.0 * s * s * (1 - s) ** 2, 60.0 * s * (1 - s) * (1 - 2 * s)) if 0 < s < 1 else (0, 0)
+
+
 def _tanh_rates(s: float) -> tuple[float, float]:
     if not 0.0 < s < 1.0:
         return 0.0, 0.0
@@ -93,6 +111,7 @@ def _tanh_rates(s: float) -> tuple[float, float]:
 PROFILE_RATES: dict[str, Callable[[float], tuple[float, float]]] = {
     "linear": _linear_rates,
     "cubic": _cubic_rates,
+    "quintic": _quintic_rates,
     "smooth": _cubic_rates,
     "tanh": _tanh_rates,
 }
