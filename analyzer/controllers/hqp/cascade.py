@@ -23,16 +23,33 @@ and the fixed constraints stay consistent to rounding even for linearly dependen
 (singular Jacobians), where solver round-off would otherwise make them inconsistent.
 Singular or conflicting levels are absorbed by their slack; nothing is rebuilt per step.
 
-Exactness of the transition endpoints needs the non-final levels to minimise only their
-slack: a damped intermediate level would change the slacks that the lower levels inherit.
-See :mod:`.transitions` for the proof that uses this.
+Regularisation design (the transition endpoints must be exact): the non-final levels
+minimise only their slack (plus the solvers' tiny proximal term δ), the last level adds
+the damping ε. Why this is exact: insert a row pinned to ``A u*_old`` above the old last
+level. Level by level, the pinned cascade's feasible sets are subsets of the old
+cascade's (it has one more constraint) and contain u*_old (the pin holds there); each pure
+level's least slack is unique, so over the subset it is attained at u*_old and equals the
+old one; the last level's objective is the old one and strictly convex, so its minimiser
+over the subset is u*_old, the minimiser over the superset, which is feasible. A damped
+intermediate level would break the argument: its optimum is a point, not a set, and a
+pin placed above it may cut that point off. :mod:`.transitions` states the general
+conditions (the last level moving, prox damping) and checks them on every construction.
+
+Each level is solved in the shifted variable v = u − c, c the centre of its u-terms (the
+damping target or the proximal centre), so the QP has no linear term. The reformulation
+is exact; measured, qpOASES resolved an optimum that is set by a gradient of size ε (a
+prox target) only to ~1e-6, and exactly after the shift.
 
 Two execution paths run the same assembly code (:meth:`CascadeEngine.run`, written with
 CasADi operations that accept numbers and symbols alike): ``reference`` calls one conic per
 level from Python with numeric values; ``fused`` builds, once per plan, one MX Function of
-all numeric inputs of a step whose conic calls are embedded, and calls it through
-``Function.buffer()``. Each QP position has its own conic instance (qpOASES hot-starts per
-instance), so the per-step work is copying numbers in and reading statistics out.
+all numeric inputs of a step (stacked A, lower, upper, the weights β and h, M and h of the
+torque level) returning u, every QP's solution and slack, and calls it through
+``Function.buffer()`` (the buffer object is kept alive with the Function). Each QP position
+has its own conic instance (qpOASES hot-starts per instance), so the per-step work is
+copying numbers in and reading each conic's statistics out (memory slot of the buffer). An
+MX Function stops at a qpOASES QP that fails; the QPs after it report "not evaluated".
+Both paths build nothing per step; plans are cached by the caller per stack shape.
 """
 
 from __future__ import annotations
@@ -227,9 +244,9 @@ class CascadeEngine:
             previous = None if node.parent is None else commands[node.parent]
             fixed = [self._fixed(rows(level), previous) for level in node.levels[:-1]]
             current = rows(node.levels[-1])
-            damping = self._damping(node, previous, weights, D, e, solutions)
-            x = solve(node, self._qp(fixed, current, damping))
-            u = x[:nq]
+            hessian, centre = self._damping(node, previous, weights, D, e, solutions)
+            x = solve(node, self._qp(fixed, current, hessian, centre))
+            u = x[:nq] + centre
             commands.append(u)
             slacks.append(slack(ca.mtimes(current.A, u), current.lower, current.upper))
             for name in owners.get(node.index, ()):
@@ -260,42 +277,52 @@ class CascadeEngine:
         e: Any,
         solutions: Mapping[str, Any],
     ) -> tuple[Any, Any]:
-        """Hessian and gradient in u of the node's u-terms.
+        """Hessian in u of the node's u-terms and their centre c (the terms are ‖·(u − c)‖²).
 
-        Final level: ε ‖D u + e − t‖² with t = Σ c_j (D u*_j + e) (plan.py); pure levels:
-        δ ‖u − u_prev‖² (u_prev = 0 at level 0), or nothing when δ = 0.
+        Final level: ε ‖D u + e − t‖² = ε ‖D (u − c)‖² with t = Σ_j c_j (D u*_j + e)
+        (plan.py) and c = D⁻¹ (t − e); pure levels: δ ‖u − u_prev‖² (u_prev = 0 at level 0),
+        or nothing when δ = 0.
         """
         s = self.settings
         nq = s.nq
         if not node.final:
-            if s.proximal <= 0.0:
-                return ca.DM(nq, nq), ca.DM.zeros(nq)
             centre = ca.DM.zeros(nq) if previous is None else previous
-            return 2.0 * s.proximal * ca.DM.eye(nq), -2.0 * s.proximal * centre
+            if s.proximal <= 0.0:
+                return ca.DM(nq, nq), centre
+            return 2.0 * s.proximal * ca.DM.eye(nq), centre
         eps = s.regularization
         if not s.torque:
-            t = ca.DM.zeros(nq)
+            centre = ca.DM.zeros(nq)
             for coef, name in node.target:
-                t = t + coef.value(weights) * solutions[name]
-            return 2.0 * eps * ca.DM.eye(nq), -2.0 * eps * t
+                centre = centre + coef.value(weights) * solutions[name]
+            return 2.0 * eps * ca.DM.eye(nq), centre
         t = ca.DM.zeros(nq)
         for coef, name in node.target:
             t = t + coef.value(weights) * (ca.mtimes(D, solutions[name]) + e)
-        return 2.0 * eps * ca.mtimes(D.T, D), 2.0 * eps * ca.mtimes(D.T, e - t)
+        return 2.0 * eps * ca.mtimes(D.T, D), ca.solve(D, t - e)
 
-    def _qp(self, fixed: Sequence[_Rows], current: _Rows, damping: tuple[Any, Any]) -> dict:
-        """The conic data {h, g, a, lba, uba} of one node, x = [u; w]."""
+    def _qp(self, fixed: Sequence[_Rows], current: _Rows, hessian: Any, centre: Any) -> dict:
+        """The conic data {h, g, a, lba, uba} of one node in x = [u − c; w].
+
+        Solving in the shifted variable (exact) keeps the damping free of a linear term:
+        measured, qpOASES resolved a prox optimum set by a gradient of size ε only to ~1e-6.
+        """
         nq = self.settings.nq
-        hu, gu = damping
         m = current.A.shape[0]
+        levels = [*fixed, current]
         A_f = ca.vertcat(ca.DM(0, nq), *[f.A for f in fixed])
         mf = A_f.shape[0]
+        shifts = [ca.mtimes(r.A, centre) for r in levels]
         return {
-            "h": ca.diagcat(hu, ca.diag(2.0 * current.omega)),
-            "g": ca.vertcat(gu, ca.DM.zeros(m)),
+            "h": ca.diagcat(hessian, ca.diag(2.0 * current.omega)),
+            "g": ca.DM.zeros(nq + m),
             "a": ca.vertcat(ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(current.A, ca.DM.eye(m))),
-            "lba": ca.vertcat(ca.DM(0, 1), *[f.lower for f in fixed], current.lower),
-            "uba": ca.vertcat(ca.DM(0, 1), *[f.upper for f in fixed], current.upper),
+            "lba": ca.vertcat(
+                ca.DM(0, 1), *[r.lower - c for r, c in zip(levels, shifts, strict=True)]
+            ),
+            "uba": ca.vertcat(
+                ca.DM(0, 1), *[r.upper - c for r, c in zip(levels, shifts, strict=True)]
+            ),
         }
 
 
@@ -357,7 +384,7 @@ class CompiledPlan:
         self.slices = {t: slice(offsets[i], offsets[i + 1]) for i, t in enumerate(self.tasks)}
         self.rows = int(offsets[-1])
         self.conics: dict[int, ca.Function] = {}
-        self._memory: int | None = None
+        self._memory: dict[int, int] = {}  # conic stats slot per node (fused mode)
         if mode == "fused":
             self._build_fused()
 
@@ -370,7 +397,7 @@ class CompiledPlan:
         if node.index not in self.conics:
             self.conics[node.index] = make_conic(
                 self.solver,
-                f"hqp_{node.cascade}_{node.level}",
+                f"hqp_qp{node.index}",
                 ca.Sparsity(qp["h"].sparsity()),
                 ca.Sparsity(qp["a"].sparsity()),
                 posdef=node.final or self.settings.proximal > 0.0,
@@ -429,13 +456,10 @@ class CompiledPlan:
         e: np.ndarray | None,
     ) -> PlanResult:
         """Evaluate the plan on one step's numbers (``weights`` in ``plan.weights`` order)."""
+        solve = self._solve_fused if self.mode == "fused" else self._solve_reference
         try:
-            return (
-                self._solve_fused(A, lower, upper, weights, D, e)
-                if self.mode == "fused"
-                else (self._solve_reference(A, lower, upper, weights, D, e))
-            )
-        except RuntimeError as exc:
+            return solve(A, lower, upper, weights, D, e)
+        except RuntimeError as exc:  # e.g. CasADi's "Ill-posed problem detected"
             nq = self.settings.nq
             nan = np.full(nq, np.nan)
             return PlanResult(nan, np.full((len(self.nodes), nq), np.nan), (), nan, (), str(exc))
@@ -479,9 +503,7 @@ class CompiledPlan:
             D_in[:] = np.asarray(D, float).ravel(order="F")
             e_in[:] = e
         self._evaluate()
-        if self._memory is None and self.nodes:
-            self._memory = stats_memory(self.conics[self.nodes[0].index])
-        statuses = tuple(read_status(self.conics[n.index], self._memory or 0) for n in self.nodes)
+        statuses = tuple(self._fused_status(n) for n in self.nodes)
         u, node_u, node_w, out_w = (array.copy() for array in self._outputs)
         split = np.cumsum([0, *(self._level_rows(n) for n in self.nodes)])
         return PlanResult(
@@ -491,6 +513,16 @@ class CompiledPlan:
             out_w,
             statuses,
         )
+
+    def _fused_status(self, node: QPNode) -> QPStatus:
+        """Status of a node after a fused call; a QP after a failed one may not have run."""
+        conic = self.conics[node.index]
+        if node.index not in self._memory:
+            memory = stats_memory(conic)
+            if memory is None:
+                return QPStatus(False, "not evaluated (an earlier QP failed)")
+            self._memory[node.index] = memory
+        return read_status(conic, self._memory[node.index])
 
     def _level_rows(self, node: QPNode) -> int:
         return sum(self.dims[b.task] for b in node.levels[-1])

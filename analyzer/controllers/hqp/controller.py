@@ -61,7 +61,7 @@ class HQPController:
         regularization: ε > 0 (default 1e-6), damping of the last level: ε ‖u‖² at the
             velocity/acceleration levels, ε ‖M ddq + h‖² (torque) at the torque level.
         proximal: δ >= 0, proximal weight of the non-final levels; default per solver
-            (1e-10 qpOASES, 1e-12 qrqp and DAQP, 0 OSQP and PROXQP). δ > 0 moves each
+            (1e-12 qpOASES, qrqp and DAQP; 0 OSQP and PROXQP). δ > 0 moves each
             level's slack by O(δ‖u‖) and the transition endpoints by as much.
         solver_options: dict merged into the plugin's options (nested tables merged too),
             e.g. ``{"max_iter": 50}`` for qrqp or ``{"osqp": {"max_iter": 100}}``.

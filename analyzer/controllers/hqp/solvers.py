@@ -1,14 +1,34 @@
 """Registry of the CasADi conic plugins used for the level QPs, their options and statuses.
 
-Measured on this machine (see /work/shared/notes/casadi-3.8-measurements.md and the module
-tests): a pure level ``min ‖w‖²`` has no curvature in u; qpOASES, qrqp and DAQP then fail
-("unboundedness", "Failed to calculate search direction", status 0) as soon as u keeps a
-free direction, while OSQP and PROXQP accept the semidefinite Hessian. The former get a
-proximal term ``δ ‖u − u_prev‖²`` on their pure levels (u_prev: the previous level's
-solution, 0 at the first level); it changes a level's slack by O(δ ‖u‖) and so the
-exactness of the transition endpoints by the same amount (1e-10 relative for the defaults
-below, far inside the 1e-8 the tests ask for). OSQP needs tight tolerances and polishing,
-else its solutions are off by ~1e-4.
+Measured on this machine (see /work/shared/notes/casadi-3.8-measurements.md and
+tests/test_hqp_solvers.py), which the registry's options encode:
+
+* A pure level ``min ‖w‖²`` has no curvature in u. qpOASES, qrqp and DAQP fail on it
+  ("unboundedness", "Failed to calculate search direction", exit flag 0) as soon as u keeps
+  a free direction; OSQP and PROXQP accept the semidefinite Hessian. The former get a
+  proximal term ``δ ‖u − u_prev‖²`` on their pure levels (u_prev: the previous level's
+  solution, 0 at the first level). It moves a level's slack by O(δ ‖u‖) and the transition
+  endpoints by as much: up to 4e-8 with δ = 1e-10 for qpOASES, below 5e-9 with the default
+  δ = 1e-12.
+* qpOASES hot-starts every conic instance from its previous active set. With δ = 1e-12 that
+  failed on some step sequences ("Maximum number of working set recalculations
+  performed", independent of nWSR) unless its automatic Hessian regularisation is on,
+  which the registry enables. A hot start from a far-away QP (e.g. β jumping from 0 to 1)
+  is less accurate than a cold one, up to ~1e-6 on some compound events with merged or
+  split levels; the single events of the tests stay below 5e-9.
+* OSQP needs tight tolerances, polishing and a tiny ``sigma`` (its own proximal weight,
+  1e-6 by default, biases the damped last level), else it is off by 1e-4 to 1e-2. DAQP
+  with its default tolerances returned "success" with commands off by up to 1; with
+  1e-12 it agrees to 1e-8. The first-order solvers (OSQP, PROXQP) resolve the damped last
+  level only to about tolerance / ε in u: with a small ε prefer the active-set plugins.
+* qrqp and DAQP need linearly independent active constraints. A non-final level that
+  cannot be met (more rows than free directions, a singular Jacobian, or a reference row
+  scaled to zero during a transition) leaves the lower levels with linearly dependent
+  fixed rows; both then stop ("Failed to calculate search direction", DAQP exit flags
+  0/-1), and OSQP and PROXQP sometimes report them primal infeasible. The step then
+  reports ``found=False`` with that status. qpOASES (the default) solves these cascades.
+* Only qrqp and DAQP generate compilable C code (``codegen`` below); DAQP's needs the
+  wheel's libdaqp at link time.
 """
 
 from __future__ import annotations
@@ -40,8 +60,13 @@ class SolverSpec:
 SOLVERS: dict[str, SolverSpec] = {
     "qpoases": SolverSpec(
         "qpoases",
-        {"printLevel": "none", "sparse": False, "error_on_fail": False},
-        proximal=1e-10,
+        {
+            "printLevel": "none",
+            "sparse": False,
+            "enableRegularisation": True,
+            "error_on_fail": False,
+        },
+        proximal=1e-12,
     ),
     "qrqp": SolverSpec(
         "qrqp",
@@ -62,6 +87,7 @@ SOLVERS: dict[str, SolverSpec] = {
             "osqp": {
                 "eps_abs": 1e-10,
                 "eps_rel": 1e-10,
+                "sigma": 1e-12,
                 "polish": True,
                 "verbose": False,
                 "max_iter": 20000,
@@ -69,10 +95,15 @@ SOLVERS: dict[str, SolverSpec] = {
             "error_on_fail": False,
         },
     ),
-    "daqp": SolverSpec("daqp", {"error_on_fail": False}, proximal=1e-12, codegen=True),
+    "daqp": SolverSpec(
+        "daqp",
+        {"daqp": {"primal_tol": 1e-12, "dual_tol": 1e-12}, "error_on_fail": False},
+        proximal=1e-12,
+        codegen=True,
+    ),
     "proxqp": SolverSpec(
         "proxqp",
-        {"proxqp": {"eps_abs": 1e-10, "verbose": False}, "error_on_fail": False},
+        {"proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "verbose": False}, "error_on_fail": False},
     ),
 }
 """Plugins selectable by the controller option ``solver`` (default ``qpoases``)."""

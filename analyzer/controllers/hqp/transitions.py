@@ -16,76 +16,87 @@ pin        A ((1 − β) u*_old(β) + β u*_new(β))   pinned to u*_old       pi
 u*_old(β) / u*_new(β) are the two reference cascades (the paper's q*_{12i} / q*_{21i}):
 the old stack with its leaving rows scaled by (1 − β) and the new stack with its arriving
 rows scaled by β (no offsets, as eq. (14)–(15)); they equal u*_old at β = 0 and u*_new at
-β = 1. Inserted tasks arrive, removed tasks leave; a kept task that rises over a task that
-was above it (or splits upwards out of its level) arrives, one that only sinks leaves
-(paper-style, so both tasks of a swap are offset as in eq. (17)); the others are kept.
+β = 1. C is written in the new order, the removed tasks placed as high as their old order
+allows (eq. (13) puts the replaced task above the replacing one). Inserted tasks arrive,
+removed tasks leave; a kept task that rises over a task that was above it (or splits
+upwards out of its level) arrives, one that only sinks leaves (paper-style: both tasks of
+a swap get β-scaled bounds and an offset from the other order, eq. (17)); the others keep.
 
 Endpoint lemma (why β = 0 gives u*_old and β = 1 gives u*_new exactly). Let S be the stack
-of the endpoint, and call a row *pinned* when its bounds are ``A u*_S`` (any extra
-constraint satisfied by u*_S with zero slack). Suppose, at that endpoint,
+of the endpoint, and call a row *pinned* when its bounds are ``A u*_S`` (a one-sided row
+``A u >= A u*_S`` also qualifies: any extra constraint satisfied by u*_S with zero slack).
+Suppose that at this endpoint
 
-  E1. every full task X of C has all tasks S ranks above it in earlier levels of C (or
-      pinned in its level), and each of its S-level mates full in its own level or pinned
-      in an earlier one; every row of C that is not an S task is pinned;
-  E2. either the last level L of S is full in C's last level and C's damping target is
-      S's own (towards 0), or no task of L is full anywhere and C's target is
-      ``D u*_S + e`` (damping towards the reference, "prox").
+  E1. every full task X of C has all tasks S ranks above X in earlier levels of C (or
+      pinned in X's level), and each S-level mate of X full in X's level or pinned in an
+      earlier one; every row of C that is not an S task is pinned;
+  E2. either (a) the last level L of S is full in C's last level and C damps towards 0 as
+      S does, or (b) no task of L is full anywhere, no row of C's last level is full, and
+      C damps towards the reference, ``t = D u*_S + e`` ("prox").
 
 Then the solution of C is u*_S. Proof by induction over C's levels: the feasible set of a
-level of C is contained in the feasible set that S's level of the same task sees (E1: all
-its S-superiors are constrained at least as tightly, by their S-slacks or by pins), and it
-contains u*_S (pins are satisfied by u*_S). A pure level's slack is unique, so the minimum
-over the subset, attained at u*_S, is S's slack; pinned rows have slack 0 at u*_S. At the
+level of C is contained in the one S's level of the same task sees (E1: all of its
+S-superiors are constrained at least as tightly, by their S-slacks or by pins), and it
+contains u*_S (pins are satisfied by u*_S). A pure level's least slack is unique, so over
+the subset it is attained at u*_S and equals S's; pinned rows have slack 0 at u*_S. At the
 last level, in case (a) u*_S minimises ``‖w_L‖² + ε‖D u + e‖²`` over a superset and is
-feasible, hence optimal, and unique by strict convexity; in case (b) every row of the last
-level has its least slack at u*_S (S's non-last levels are pure) and the prox term is 0
-there, so u*_S is the unique minimiser. □ The damping in the last level of S is what makes
-E2 necessary: S's last slack is damped, not minimal, so L may not be solved as a pure
-level of C. When the construction would leave L full in a non-final level of C, L's tasks
-are switched to "arrive" (at β = 0) or "leave" (at β = 1), i.e. the last level transitions
-too ("keep" → "arrive"/"leave", "leave"/"arrive" → "pin"). Both references and C are
-damped in their last level only; every other level minimises its slack alone (plus the
-solver's tiny proximal term, see :mod:`.solvers`). :func:`endpoint_violation` checks E1/E2
-on any construction.
+feasible, hence optimal, and unique by strict convexity; in case (b) all rows have slack 0
+at u*_S and so has the prox term, so u*_S is the unique minimiser. □
 
-QP counts (k = 1-based level, common prefixes solved once). The cascade of old, of new and
-C share the levels above the first changed one.
+The damping of S's last level is what makes E2 necessary: that slack is damped, not least,
+so L may not be solved in a pure level of C. When the roles would leave L full in a pure
+level, L's tasks are pinned at that endpoint, i.e. the last level transitions too
+("keep" → "arrive" at β = 0 or "leave" at β = 1, "leave"/"arrive" → "pin"), and so are
+the rows that would be full in C's last level. The latter is not needed in exact
+arithmetic (a full row of a pure S-level has its least slack at u*_S) but it is in
+floating point: re-minimising such a row in the last level, whose only curvature in the
+free directions is ε, moves u by (upstream solver error) / ε, measured 1e-6 with the
+default ε. Every level but the last minimises its slack alone (plus the solver's tiny
+proximal term, see :mod:`.solvers`). :func:`endpoint_violation` checks E1/E2 on any
+construction; every pair of distinct stacks over up to four tasks (any grouping into
+levels, 22052 events) passes the check with the rule below.
+
+QP counts (k = 1-based level; the old stack, the new stack and C share the levels above
+the first changed one, which are solved once):
 
 * insertion at level k of a stack that becomes n levels: 2n − k (old below the prefix:
-  n − k, C: n − k + 1); inserting below the last level (k = n) costs n + 1, because the
-  old last level must arrive too (E2). Removal: the same with n the old size.
-* replacement of level k of N levels: 3N − 2k + 3 (both references run from level k, C has
-  the removed and the new task as two levels). For two tasks (N = k = 1) this is the
-  paper's "four". Paper decision: the paper's general count 2n − k + 1 contradicts its own
-  two-task example under n = N (it gives 2); read with n = N + 1 (the tasks of eq. (16),
-  both the replaced and the replacing one) it equals ours when the replaced task is the
-  lowest (k = N). With N − k levels below the replaced one, both references must contain
-  those levels, else the pinned rows at one endpoint are the offsets of a truncated
-  cascade and that endpoint is off; this costs N − k more QPs than the paper's formula.
-  Eq. (16) is garbled (both offsets read q*_{ki}); we read the removed task's offset as the
-  new-stack reference and the inserted task's as the old-stack reference, as in eq. (13).
-* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks). Kim's
-  eq. (17) keeps the old order with T1 leaving and T2 arriving; we write C in the new
-  order (T2 arriving above T1 leaving), which needs the same QPs; for a swap of the last
-  two levels the old order would violate E2 (the last level of the new stack, T1, would be
-  solved in a pure level) while the new order satisfies it with prox damping.
-* general reorders (non-consecutive swaps, cyclic permutations) and several simultaneous
-  events use the same rule; the count is |prefix| + |old below prefix| + |new below
-  prefix| + |C below prefix| with unused references dropped.
+  n − k, C: n − k + 1). Below a non-empty stack (k = n > 1) it costs n + 1: the old last
+  level must arrive too (E2). Removal: the same with n the old size.
+* replacement of level k of N levels: 3N − 2k + 3 (both references run from level k, C
+  holds the removed and the new task as two levels); for two tasks (N = k = 1) this is
+  the paper's "four". Paper decision: the paper's general count 2n − k + 1 contradicts its
+  own two-task example when n = N (it gives 2). Read with n = N + 1 (the tasks of eq. (16),
+  the replaced and the replacing one) it equals ours when the replaced task is the lowest
+  (k = N). With N − k levels below the replaced task both references must contain them,
+  else the rows pinned at one endpoint carry the offset of a truncated cascade and that
+  endpoint is off; this costs N − k QPs more than the formula. Eq. (16) is garbled (both
+  offsets read q*_{ki}); as in eq. (13) we offset the removed task by the new-stack
+  reference and the inserted task by the old-stack one.
+* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks). The
+  paper's eq. (17) keeps the old order (T1 leaving above T2 arriving); with the damped last
+  level that order violates E2 at β = 1 when the two are the last levels (T2 full in C's
+  last level, the new stack's last task T1 pinned above it), the new order does not. For a
+  swap of the last two levels the sinking task is C's last level, so E2 pins it at both
+  endpoints: its rows follow the interpolated reference, A ((1 − β) u*_old + β u*_new).
+* non-consecutive swaps, cyclic reorders and several simultaneous events use the same
+  rule; the count is |prefix| + |old below it| + |new below it| + |C below it|, without
+  the references that no row and no damping target uses.
 
 State-driven activations (joint-limit buffer, distance, manipulability) act on tasks that
 stay in the stack. A task T with 0 < h < 1 is inserted with weight h relative to the same
 cascade without T (Kim eq. (11) with β = h): for the set P of partial tasks, every subset
 Q ⊆ P gets its own copy of the cascades with the tasks of Q inserted, each T blended
 towards the copy for Q \\ {T}; by the lemma h_T = 0 reproduces the construction without T
-for every other activation, so the plan may drop T there without a jump. h = 1 tasks are
-plain rows (no extra QPs). A partial task alone below every other level is handled like a
-schedule insertion at the bottom (the level above it is blended too, with prox damping);
-two such nested cases are rejected as unsupported rather than approximated. During a
-schedule event, state-driven tasks that stay in both stacks are inserted on top of the
-event's construction (computed without them) so that their activation stays continuous;
-state-driven tasks that the event inserts, removes or moves enter the event's construction
-as ordinary tasks (present iff h > 0).
+whatever the other activations, so the plan can drop T there without a jump, and at h = 1
+T is a plain row (no extra QPs). A partial task alone below every other level is handled
+like a scheduled insertion at the bottom (the level above it is blended too, prox damping
+of the last level); the nested case where that level holds another partial task would
+need two blends of one row and is rejected as unsupported rather than approximated.
+During a schedule event, state-driven tasks of both stacks that keep their priority are
+inserted on top of the event's construction (built without them), also at h = 1, so that
+their activation stays continuous; a partial task that the event moves is unsupported.
+State-driven tasks that the event inserts, removes or moves while fully active enter the
+event's construction as ordinary tasks (present iff h > 0).
 """
 
 from __future__ import annotations
@@ -95,7 +106,6 @@ from dataclasses import dataclass
 from itertools import combinations
 
 from analyzer.controllers.hqp.plan import (
-    ONE,
     ZERO,
     Block,
     CascadeSpec,
@@ -224,26 +234,27 @@ def last_level_rule(
 ) -> tuple[bool, bool]:
     """Apply E2 (module docstring) in place to ``roles``; return (zero target at β = 0, at 1).
 
-    At each endpoint, the last level of that endpoint's stack must be full in C's last level
-    (target: damping towards 0 as in the plain cascade) or pinned everywhere (target: prox
-    towards the reference). Otherwise its full tasks are pinned at that endpoint.
+    At each endpoint, either the last level of that endpoint's stack is full in C's last
+    level (target: damping towards 0, as in the plain cascade), or it is pinned, and then
+    every task that would be full in C's last level at that endpoint is pinned too (target:
+    prox towards the reference). A full task of the stack's last level anywhere else is
+    pinned at that endpoint ("keep" -> "arrive"/"leave", "leave"/"arrive" -> "pin").
     """
     where = _level_index(levels)
     last = len(levels) - 1
 
     def endpoint(stack: Stack, full: frozenset[str], pin_as: Mapping[str, str]) -> bool:
-        if not stack:
-            return False
-        tail = stack[-1]
-        full_tasks = [t for t in tail if roles[t] in full]
-        if not full_tasks:
-            return False
-        if all(where[t] == last for t in full_tasks) and all(
-            where[t] < last for t in tail if roles[t] not in full
+        tail = stack[-1] if stack else ()
+        full_tail = [t for t in tail if roles[t] in full]
+        if (
+            full_tail
+            and all(where[t] == last for t in full_tail)
+            and all(where[t] < last for t in tail if roles[t] not in full)
         ):
             return True
-        for t in full_tasks:
-            roles[t] = pin_as[roles[t]]
+        for t in [*full_tail, *levels[last]]:
+            if roles[t] in full:
+                roles[t] = pin_as[roles[t]]
         return False
 
     zero_start = endpoint(old, FULL_AT_START, {KEEP: ARRIVE, LEAVE: PIN})
@@ -286,6 +297,7 @@ class Schedule:
     Attributes:
         old, new: the stacks of the event (tasks absent at this step removed).
         roles: role of every task of old ∪ new (after the last-level rule).
+        layout_roles: the roles the layout was computed with (before that rule).
         layout: levels (task names) of the final cascade C.
         cascades: the cascades, references first, C (named ``final``) last.
     """
@@ -293,6 +305,7 @@ class Schedule:
     old: Stack
     new: Stack
     roles: Mapping[str, str]
+    layout_roles: Mapping[str, str]
     layout: tuple[tuple[str, ...], ...]
     cascades: tuple[CascadeSpec, ...]
 
@@ -303,8 +316,9 @@ def schedule_construction(old: Stack, new: Stack) -> Schedule:
     Raises:
         UnsupportedTransitionError: no construction satisfying E1/E2 was found.
     """
-    roles = schedule_roles(old, new)
-    layout = final_layout(old, new, roles)
+    layout_roles = schedule_roles(old, new)
+    layout = final_layout(old, new, layout_roles)
+    roles = dict(layout_roles)
     zero_start, zero_end = last_level_rule(old, new, layout, roles)
     target: list[Offset] = []
     if not zero_start:
@@ -318,7 +332,9 @@ def schedule_construction(old: Stack, new: Stack) -> Schedule:
         for side, stack in ((OLD, old), (NEW, new))
         if side in refs
     ]
-    schedule = Schedule(old, new, roles, tuple(map(tuple, layout)), (*cascades, final))
+    schedule = Schedule(
+        old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final)
+    )
     for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
         reason = endpoint_violation(final, stack, {BETA: beta}, ref)
         if reason:
@@ -390,6 +406,8 @@ def endpoint_violation(
         if any(where[t] != last for t in tail_full):
             return "the stack's last level is solved in a pure (undamped) level"
         return None if toward_zero else "damping target is not the plain one"
+    if any(state[b.task] == "full" for b in cascade.levels[-1]):
+        return "the last level holds full rows while damping towards the reference"
     return None if toward_exact else "damping target is not the reference solution"
 
 
@@ -457,7 +475,7 @@ def _layouts(
     schedule: Schedule, old: Stack, new: Stack, present: frozenset[str]
 ) -> dict[str, list[list[str]]]:
     """Level layouts of the old reference, new reference and C with ``present`` tasks."""
-    roles = {**schedule.roles, **{t: KEEP for t in present if t not in schedule.roles}}
+    roles = {**schedule.layout_roles, **{t: KEEP for t in present}}
     old_q, new_q = _restrict(old, set(schedule.roles) | present), _restrict(new, roles)
     layout = final_layout(old_q, new_q, roles)
     base = set(schedule.roles)
@@ -494,7 +512,9 @@ def build_plan(
         UnsupportedTransitionError: the event or the activations have no exact construction here.
     """
     partial = frozenset(partial)
-    state_full = frozenset(state_full) if in_transition else frozenset()
+    state_full = frozenset(
+        t for t in state_full if in_transition and _in_place(t, old, new)
+    )  # a fully active task that the event moves is an ordinary task of the event
     outer = partial | state_full
     for t in sorted(outer):
         if in_transition and not _in_place(t, old, new):
@@ -506,7 +526,8 @@ def build_plan(
     else:
         roles = {t: KEEP for t in stack_tasks(base_new)}
         layout = tuple(base_new)
-        schedule = Schedule(base_new, base_new, roles, layout, (plain_cascade(FINAL, base_new),))
+        cascades = (plain_cascade(FINAL, base_new),)
+        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades)
         old = new
     cascades: list[CascadeSpec] = []
     for size in range(len(partial) + 1):
@@ -553,7 +574,6 @@ __all__ = [
     "FINAL",
     "NEW",
     "OLD",
-    "ONE",
     "Schedule",
     "UnsupportedTransitionError",
     "activation_weight",

@@ -1,0 +1,446 @@
+"""One compiled control step per stack shape: task model and HQP cascade in ONE Function.
+
+The run loop (:mod:`analyzer.simulation`) evaluates the case's task Function (SX: q, dq,
+p -> rows, M, h), packs the rows into a :class:`~analyzer.controllers.base.StepInput` and
+calls the controller, whose fused path (:class:`~analyzer.controllers.hqp.cascade.
+CompiledPlan`) evaluates one MX Function of the step's numbers per plan. This module puts
+both into one CasADi Function per plan (a *step shape*: the cascades of a nominal stack,
+or of one transition with its set of QPs):
+
+    step(q, dq, p, weights) -> (u, command, node_u, node_slack, output_slack,
+                                value, target, error, signal)
+
+``u`` is dq (velocity level) or ddq (acceleration/torque), ``command`` is u or the torque
+τ = M u + h; ``weights`` are the plan's weights in ``Plan.weights`` order (β, then one
+activation per partial state-driven task). Called through the buffer API it costs one
+call per step; with qrqp or DAQP it is also generated to C
+(:func:`analyzer.codegen.export_step_package`, ``analyzer codegen CASE``), model evaluation
+included.
+
+What is not inside the Function, and why:
+
+* the choice of the plan (which tasks are present, partial, in transition) and the weight
+  values: they depend on the schedule and on state-driven activations, which are scalar
+  decisions made once per step in Python (or, in the exported C, read from the schedule
+  table written by Python);
+* solver statuses: a CasADi ``conic`` call has no status output, and generated C does not
+  return one (``error_on_fail = false``); the Function outputs every QP's solution and
+  slack instead, and Python reads the statuses from the conic instances' statistics as the
+  controller does;
+* tasks split by the singular-direction QR (``singular_split``), computed in numpy:
+  :class:`StepFunction` refuses cases that use them.
+
+:func:`step_input` builds the :class:`StepInput` the run loop would build at a chosen
+state, from the same compiled task Function and row assembly, for tests and benches.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from analyzer.controllers.base import StepInput
+from analyzer.errors import AnalyzerError
+from analyzer.simulation import CompiledEvaluator, Setup, _build_task_function, _expand, _task_rows
+from analyzer.stack import Stack
+
+STEP_INPUTS: tuple[str, ...] = ("q", "dq", "p", "weights")
+STEP_OUTPUTS: tuple[str, ...] = (
+    "u",
+    "command",
+    "node_u",
+    "node_slack",
+    "output_slack",
+    "value",
+    "target",
+    "error",
+    "signal",
+)
+
+
+# --------------------------------------------------------------------------- step inputs
+
+
+def task_parameters(setup: Setup, t: float) -> np.ndarray:
+    """The parameter vector p of the case's task Function at time ``t`` (s)."""
+    parts = [setup.tasks[lay.name].parameters(t, setup.x0[lay.name]) for lay in setup.layouts]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def step_input(
+    setup: Setup,
+    t: float,
+    q: np.ndarray,
+    dq: np.ndarray,
+    *,
+    stacks: tuple[Stack, Stack, float] | None = None,
+) -> StepInput:
+    """The step input of the run loop at time ``t`` (s) and state ``(q, dq)``.
+
+    Args:
+        setup: a prepared case (:func:`analyzer.simulation.prepare`).
+        t: time in s (targets and, unless ``stacks`` is given, the schedule state).
+        q, dq: joint positions and velocities.
+        stacks: ``(old, new, beta)`` to use instead of the schedule's state at ``t``
+            (nominal stacks; split tasks are expanded as in the run loop).
+
+    Returns:
+        The input, with copies of every array (safe to keep).
+    """
+    q, dq = np.asarray(q, float), np.asarray(dq, float)
+    out = setup.task_eval(q, dq, task_parameters(setup, t))
+    rows, activation = _task_rows(setup, out[0], out[1], out[2], out[6])
+    if stacks is None:
+        state = setup.schedule.state(t)
+        stacks = (state.old, state.new, state.beta)
+    old, new, beta = stacks
+    dynamic = setup.case.level != "velocity"
+    return StepInput(
+        t=float(t),
+        q=q.copy(),
+        dq=dq.copy(),
+        tasks=rows,
+        old=_expand(old, setup.split),
+        new=_expand(new, setup.split),
+        beta=float(beta),
+        activation=activation,
+        mass_matrix=out[7].copy() if dynamic else None,
+        bias=out[8].copy() if dynamic else None,
+    )
+
+
+# --------------------------------------------------------------------------- plans
+
+
+def hqp_controller(setup: Setup, **overrides: Any) -> Any:
+    """A new HQP controller for the case of ``setup``, its options updated by ``overrides``.
+
+    Raises:
+        CaseError: the case's controller is not ``hqp``.
+    """
+    from analyzer.controllers.hqp import HQPController
+
+    case = setup.case
+    if case.controller != "hqp":
+        raise case.error("controller", "'hqp' (a compiled step needs HQP plans)", case.controller)
+    options = {**dict(case.controller_options), **overrides}
+    return HQPController(nq=setup.model.nq, level=case.level, transition=case.transition, **options)
+
+
+def plan_of(controller: Any, inp: StepInput) -> tuple[Any, np.ndarray]:
+    """The compiled plan the HQP ``controller`` solves for ``inp``, and its weight vector.
+
+    The weights are those of ``HQPController.step``: β clipped to [0, 1], and the
+    activation ``h`` of every partial state-driven task clipped to [0, 1], in
+    ``plan.weights`` order.
+
+    Raises:
+        AnalyzerError: the controller has no construction for this step.
+    """
+    from analyzer.controllers.hqp.transitions import BETA, activation_weight
+
+    compiled = controller._compiled(inp)
+    if isinstance(compiled, Exception):
+        raise AnalyzerError(f"hqp: no compiled step for {inp.old} -> {inp.new}: {compiled}")
+    values = {BETA: float(np.clip(inp.beta, 0.0, 1.0))}
+    values.update({activation_weight(t): controller._h(inp, t) for t in inp.activation})
+    return compiled, np.array([values[w] for w in compiled.plan.weights], dtype=float)
+
+
+# --------------------------------------------------------------------------- step function
+
+
+def symbolic_task_function(setup: Setup) -> ca.Function:
+    """The case's task Function as SX (not the compiled library the run loop calls)."""
+    evaluator, _, _ = _build_task_function(setup.case, setup.model, setup.tasks, False)
+    return evaluator.function
+
+
+@dataclass(frozen=True)
+class StepLayout:
+    """Sizes of the inputs and outputs of a step Function (for C headers and tables).
+
+    Attributes:
+        nq: joints.
+        n_params: task parameters p.
+        weights: names of the weights, in input order.
+        nodes: number of QPs (``node_u`` holds nq numbers per QP).
+        tasks: tasks of the plan, in the order of its rows.
+    """
+
+    nq: int
+    n_params: int
+    weights: tuple[str, ...]
+    nodes: int
+    tasks: tuple[str, ...]
+
+
+class StepFunction:
+    """ONE CasADi Function of a plan: task model, row scaling and every QP of the step.
+
+    ``function(q, dq, p, weights)`` returns :data:`STEP_OUTPUTS` (module docstring). The
+    task rows are scaled by ``sqrt(weight)`` of their task, as the run loop does
+    (:func:`analyzer.simulation._task_rows`), and handed to the plan's fused cascade in
+    the plan's task order; at the velocity level the cascade's mass/bias inputs are zeros
+    (unused). ``node_u`` stacks every QP's solution u in solve order (QP k at entries
+    ``k nq ... (k + 1) nq - 1``).
+
+    Args:
+        setup: the prepared case.
+        compiled: a fused :class:`~analyzer.controllers.hqp.cascade.CompiledPlan`.
+        name: the CasADi/C name of the Function.
+        tasks: the SX task Function (default :func:`symbolic_task_function`; pass it to
+            share one among several plans).
+
+    Raises:
+        AnalyzerError: the plan is not fused, or the case splits tasks by singular
+            directions (computed in numpy, not expressible here).
+    """
+
+    def __init__(
+        self, setup: Setup, compiled: Any, name: str, tasks: ca.Function | None = None
+    ) -> None:
+        if compiled.mode != "fused":
+            raise AnalyzerError(f"step {name!r}: expected a fused plan, got mode {compiled.mode!r}")
+        if setup.split:
+            raise AnalyzerError(
+                f"{setup.case.file}: tasks {sorted(setup.split)}: expected tasks without a "
+                "singular split (the split is computed in numpy, outside CasADi)"
+            )
+        self.compiled = compiled
+        nq = setup.model.nq
+        task_fn = tasks if tasks is not None else symbolic_task_function(setup)
+        n_params = task_fn.size1_in(2)
+        weights = tuple(compiled.plan.weights)
+        self.layout = StepLayout(nq, n_params, weights, len(compiled.nodes), compiled.tasks)
+        q, dq = ca.MX.sym("q", nq), ca.MX.sym("dq", nq)
+        p, w = ca.MX.sym("p", n_params), ca.MX.sym("weights", len(weights))
+        out = task_fn(q, dq, p)
+        A, lo, up = out[0], out[1], out[2]
+        where = {lay.name: lay.rows for lay in setup.layouts}
+
+        def stacked(x: ca.MX) -> ca.MX:
+            # the plan's tasks in its row order, each scaled by sqrt(weight) (_task_rows)
+            return ca.vertcat(
+                *[math.sqrt(setup.tasks[t].weight) * x[where[t], :] for t in compiled.tasks]
+            )
+
+        A_plan, lo_plan, up_plan = stacked(A), stacked(lo), stacked(up)
+        if setup.case.level == "velocity":
+            M, h = ca.MX.zeros(nq, nq), ca.MX.zeros(nq)
+        else:
+            M, h = out[7], out[8]
+        u, node_u, node_slack, output_slack = compiled.function(
+            ca.vec(A_plan), lo_plan, up_plan, w, ca.vec(M), h
+        )
+        command = ca.mtimes(M, u) + h if setup.case.level == "torque" else u
+        self.function = ca.Function(
+            name,
+            [q, dq, p, w],
+            [u, command, node_u, node_slack, output_slack, *out[3:7]],
+            list(STEP_INPUTS),
+            list(STEP_OUTPUTS),
+        )
+
+
+def step_evaluator(step: StepFunction, *, codegen: bool = False) -> CompiledEvaluator:
+    """A buffer-API evaluator of ``step.function`` (compiled to C first if ``codegen``).
+
+    Raises:
+        SolverError: ``codegen`` with a plugin that cannot be generated (qpOASES).
+    """
+    return step_evaluators([step], codegen=codegen)[0]
+
+
+def step_evaluators(
+    steps: Sequence[StepFunction], *, codegen: bool = False, flags: tuple[str, ...] | None = None
+) -> list[CompiledEvaluator]:
+    """Buffer-API evaluators of several step Functions, compiled into ONE library if ``codegen``.
+
+    Args:
+        steps: step Functions with distinct names.
+        codegen: generate C, compile it (one gcc call, cached) and load it back.
+        flags: gcc flags (default :data:`analyzer.codegen.DEFAULT_FLAGS`).
+
+    Raises:
+        SolverError: ``codegen`` with a plugin that cannot be generated (qpOASES).
+    """
+    from analyzer.codegen import DEFAULT_FLAGS, compile_functions
+
+    functions = [s.function for s in steps]
+    if codegen:
+        compiled = compile_functions(functions, "steps", flags=flags or DEFAULT_FLAGS)
+        functions = [compiled[f.name()] for f in functions]
+    return [CompiledEvaluator(f) for f in functions]
+
+
+# --------------------------------------------------------------------------- open loop
+
+
+@dataclass(frozen=True)
+class OpenLoop:
+    """A case's schedule run open-loop (q, dq held at the initial state).
+
+    Attributes:
+        steps: step Functions, one per distinct plan met, in order of first use.
+        labels: for each step Function, the stacks it solves (``old -> new`` during an
+            event) and its partial activations, as text.
+        plan: (n_steps,) index into ``steps`` of each control step.
+        params: (n_steps, n_params) task parameters p of each step.
+        weights: per step, the weight vector of its plan.
+        q, dq: the held state.
+        dt: control period in s.
+    """
+
+    steps: tuple[StepFunction, ...]
+    labels: tuple[str, ...]
+    plan: np.ndarray
+    params: np.ndarray
+    weights: tuple[np.ndarray, ...]
+    q: np.ndarray
+    dq: np.ndarray
+    dt: float
+
+    @property
+    def max_weights(self) -> int:
+        """The largest weight vector of the plans (width of the weights in a table row)."""
+        return max(len(s.layout.weights) for s in self.steps)
+
+
+def _stack_text(stack: Stack) -> str:
+    return " < ".join("(" + ", ".join(level) + ")" for level in stack) or "(empty)"
+
+
+def _label(inp: StepInput, compiled: Any) -> str:
+    """What a plan solves, e.g. ``(T2) < (T3) < (T1) -> (T3) < (T2) < (T1), weights beta``."""
+    stacks = _stack_text(inp.new)
+    if inp.in_transition and len(compiled.plan.cascades) > 1:
+        stacks = f"{_stack_text(inp.old)} -> {stacks}"
+    weights = ", ".join(compiled.plan.weights) or "none"
+    return f"{stacks}; {len(compiled.nodes)} QPs; weights: {weights}"
+
+
+def open_loop(
+    setup: Setup, *, solver: str, steps: int | None = None, prefix: str = "step"
+) -> OpenLoop:
+    """Walk the schedule of ``setup`` at its control rate with the state held at q0, dq0.
+
+    Every control step's plan is looked up as the controller would (:func:`plan_of`), so
+    the result holds every stack shape the schedule meets (for state-driven activations:
+    the shapes met at the held state). Step Functions are named ``<prefix>_<i>``.
+
+    Args:
+        setup: a prepared HQP case.
+        solver: conic plugin of the steps (``qrqp`` or ``daqp`` for C; any for Python).
+        steps: number of control steps (default: the whole case, ``case.steps + 1``).
+        prefix: C-identifier prefix of the step Function names.
+    """
+    controller = hqp_controller(setup, solver=solver, mode="fused")
+    case = setup.case
+    q = np.array(case.initial_q, dtype=float)
+    dq = np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
+    n = case.steps + 1 if steps is None else int(steps)
+    tasks = symbolic_task_function(setup)
+    found: dict[int, int] = {}
+    functions: list[StepFunction] = []
+    labels: list[str] = []
+    plan_index, params, weights = np.zeros(n, dtype=int), [], []
+    for k in range(n):
+        t = k * case.dt
+        inp = step_input(setup, t, q, dq)
+        compiled, w = plan_of(controller, inp)
+        if id(compiled) not in found:
+            found[id(compiled)] = len(functions)
+            functions.append(StepFunction(setup, compiled, f"{prefix}_{len(functions)}", tasks))
+            labels.append(_label(inp, compiled))
+        plan_index[k] = found[id(compiled)]
+        params.append(task_parameters(setup, t))
+        weights.append(w)
+    return OpenLoop(
+        tuple(functions),
+        tuple(labels),
+        plan_index,
+        np.array(params).reshape(n, -1),
+        tuple(weights),
+        q,
+        dq,
+        case.dt,
+    )
+
+
+def schedule_rows(loop: OpenLoop) -> np.ndarray:
+    """The open loop as run-length encoded table rows ``[count, plan, weights, p]``.
+
+    The weights are padded with zeros to :attr:`OpenLoop.max_weights`; consecutive steps
+    with equal plan, weights and p become one row with ``count`` > 1.
+    """
+    width = loop.max_weights
+    rows: list[np.ndarray] = []
+    for k, plan in enumerate(loop.plan):
+        w = np.zeros(width)
+        w[: loop.weights[k].size] = loop.weights[k]
+        body = np.concatenate([[plan], w, loop.params[k]])
+        if rows and np.array_equal(rows[-1][1:], body):
+            rows[-1][0] += 1
+        else:
+            rows.append(np.concatenate([[1.0], body]))
+    return np.array(rows).reshape(len(rows), 2 + width + loop.params.shape[1])
+
+
+def evaluate_open_loop(
+    loop: OpenLoop, *, codegen: bool = False, steps: Sequence[int] | None = None
+) -> np.ndarray:
+    """The command of the steps ``steps`` (default all) of ``loop``, (len(steps), nq)."""
+    evaluators = step_evaluators(loop.steps, codegen=codegen)
+    steps = range(len(loop.plan)) if steps is None else steps
+    out = np.zeros((len(steps), loop.q.size))
+    for row, k in enumerate(steps):
+        out[row] = evaluators[loop.plan[k]](loop.q, loop.dq, loop.params[k], loop.weights[k])[1]
+    return out
+
+
+def check_open_loop(loop: OpenLoop, solver: str) -> None:
+    """Evaluate every plan of ``loop`` at its first, middle and last step (interpreted).
+
+    Raises:
+        SolverError: a plan raises or gives a non-finite command there (qrqp and DAQP stop
+            on the linearly dependent fixed rows of a conflicting non-final level, see
+            :mod:`analyzer.controllers.hqp.solvers`), naming the plan and the step.
+    """
+    from analyzer.errors import SolverError
+
+    for i, (step, label) in enumerate(zip(loop.steps, loop.labels, strict=True)):
+        where = np.flatnonzero(loop.plan == i)
+        evaluator = step_evaluator(step)
+        for k in sorted({int(where[0]), int(where[where.size // 2]), int(where[-1])}):
+            try:
+                command = evaluator(loop.q, loop.dq, loop.params[k], loop.weights[k])[1]
+            except RuntimeError as exc:
+                reason = str(exc).strip().splitlines()[-1]
+                raise SolverError(
+                    solver, f"plan {i} ({label}) fails at step {k}: {reason}"
+                ) from None
+            if not np.all(np.isfinite(command)):
+                raise SolverError(
+                    solver, f"plan {i} ({label}) gives a non-finite command at step {k}"
+                )
+
+
+def reference_commands(setup: Setup, *, solver: str, times: Sequence[float]) -> np.ndarray:
+    """Commands of the per-QP Python reference path at ``times``, state held at q0, dq0."""
+    controller = hqp_controller(setup, solver=solver, mode="reference")
+    case = setup.case
+    q = np.array(case.initial_q, dtype=float)
+    dq = np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
+    out = []
+    for t in times:
+        inp = step_input(setup, t, q, dq)
+        res = controller.step(inp)
+        u = np.asarray(res.command, float)
+        out.append(inp.mass_matrix @ u + inp.bias if case.level == "torque" else u)
+    return np.array(out)

@@ -1,0 +1,256 @@
+"""Tests of analyzer.step and the step export of analyzer.codegen.
+
+References: the run loop itself (the inputs it hands to the controller), the HQP
+controller's per-QP Python reference path (``mode = "reference"``: one conic call per level
+from Python), and the generated C compared with the interpreted CasADi Function.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analyzer import codegen
+from analyzer.case import parse_case
+from analyzer.errors import AnalyzerError, CaseError, SolverError
+from analyzer.simulation import prepare, simulate
+from analyzer.step import (
+    StepFunction,
+    evaluate_open_loop,
+    hqp_controller,
+    open_loop,
+    plan_of,
+    reference_commands,
+    schedule_rows,
+    step_input,
+    task_parameters,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+STRICT = "-std=c99 -O1 -Wall -Wextra -Werror -Wno-unused-parameter"
+
+
+def compressed_case(name: str, duration: float):
+    """The case ``name`` with its whole timeline (events, durations) scaled into ``duration``."""
+    path = ROOT / "cases" / f"{name}.toml"
+    raw = tomllib.loads(path.read_text())
+    scale = duration / raw["duration"]
+    raw["duration"] = duration
+    for entry in raw["schedule"]:
+        entry["t"] = entry["t"] * scale
+        if "duration" in entry:
+            entry["duration"] = entry["duration"] * scale
+    return parse_case(raw, path)
+
+
+def held_state(case) -> tuple[np.ndarray, np.ndarray]:
+    q = np.array(case.initial_q, float)
+    return q, np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
+
+
+def sample_steps(plan: np.ndarray, per_plan: int = 3) -> list[int]:
+    """A few steps of every plan: first, middle and last occurrence."""
+    out: set[int] = set()
+    for j in np.unique(plan):
+        where = np.flatnonzero(plan == j)
+        out.update(int(where[i]) for i in np.linspace(0, where.size - 1, per_plan).astype(int))
+    return sorted(out)
+
+
+# --------------------------------------------------------------------------- step_input
+
+
+class Recorder:
+    """Wraps a controller and keeps every StepInput the run loop hands to it."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.inputs = inner, []
+
+    def step(self, inp):
+        self.inputs.append(inp)
+        return self.inner.step(inp)
+
+
+def test_step_input_is_what_the_run_loop_builds(tmp_path: Path) -> None:
+    setup = prepare(compressed_case("planar_insertion_hqp", 0.05))
+    recorder = Recorder(setup.controller)
+    setup.controller = recorder
+    simulate(setup, tmp_path / "run.mcap", progress=False)
+    assert len(recorder.inputs) == setup.case.steps + 1
+    for inp in recorder.inputs[:: max(1, len(recorder.inputs) // 15)]:
+        mine = step_input(setup, inp.t, inp.q, inp.dq)
+        assert (mine.old, mine.new) == (inp.old, inp.new)
+        assert mine.beta == pytest.approx(inp.beta, abs=0.0)
+        assert set(mine.tasks) == set(inp.tasks)
+        for name, rows in inp.tasks.items():
+            np.testing.assert_array_equal(mine.tasks[name].A, rows.A)
+            np.testing.assert_array_equal(mine.tasks[name].lower, rows.lower)
+            np.testing.assert_array_equal(mine.tasks[name].upper, rows.upper)
+        assert dict(mine.activation) == dict(inp.activation)
+
+
+# --------------------------------------------------------------------------- step Function
+
+PAPER_HQP_CASES = [
+    "planar_insertion_hqp",
+    "swap_three_tasks_hqp",
+    "swap_three_tasks_abrupt",
+    "joint_limit_hqp",
+    "obstacle_hqp",
+]
+
+
+@pytest.mark.parametrize("name", PAPER_HQP_CASES)
+def test_compiled_step_equals_the_reference_path(name: str) -> None:
+    """ONE Function (model + every QP) == per-QP Python calls, same solver, on every plan."""
+    setup = prepare(compressed_case(name, 0.4))
+    solver = setup.case.controller_options.get("solver", "qpoases")
+    loop = open_loop(setup, solver=solver)
+    steps = sample_steps(loop.plan)
+    commands = evaluate_open_loop(loop)[steps]
+    reference = reference_commands(setup, solver=solver, times=[k * loop.dt for k in steps])
+    assert np.all(np.isfinite(reference))
+    scale = max(1.0, float(np.abs(reference).max()))
+    np.testing.assert_allclose(commands, reference, rtol=0.0, atol=1e-9 * scale)
+    if setup.case.transition == "hqp" and len(setup.schedule.events):
+        assert max(s.layout.nodes for s in loop.steps) > min(s.layout.nodes for s in loop.steps)
+
+
+def test_step_outputs_the_task_values_and_every_qp() -> None:
+    setup = prepare(compressed_case("planar_insertion_hqp", 0.2))
+    controller = hqp_controller(setup, solver="qpoases", mode="fused")
+    q, dq = held_state(setup.case)
+    event = setup.schedule.events[0]
+    t = event.t + 0.5 * event.duration  # inside the insertion
+    inp = step_input(setup, t, q, dq)
+    compiled, weights = plan_of(controller, inp)
+    step = StepFunction(setup, compiled, "probe")
+    p = task_parameters(setup, t)
+    out = {k: v.full() for k, v in step.function(q=q, dq=dq, p=p, weights=weights).items()}
+    result = controller.step(inp)
+    np.testing.assert_allclose(out["u"].ravel(), result.command, atol=1e-12)
+    node_u = out["node_u"].reshape(-1, setup.model.nq)  # QP k at [k nq, (k + 1) nq)
+    np.testing.assert_allclose(node_u[-1], result.command, atol=1e-12)  # output QP last
+    assert node_u.shape[0] == result.qp_count
+    assert step.layout.nodes == result.qp_count > 1
+    assert 0.0 < inp.beta < 1.0
+    task_out = setup.task_eval(q, dq, p)
+    for k, name in zip((3, 4, 5), ("value", "target", "error"), strict=True):
+        np.testing.assert_allclose(out[name].ravel(), task_out[k], atol=1e-14, err_msg=name)
+
+
+def test_step_function_refuses_singular_split() -> None:
+    setup = prepare(compressed_case("singularity_hqp", 0.2))
+    controller = hqp_controller(setup, mode="fused")
+    q, dq = held_state(setup.case)
+    compiled, _ = plan_of(controller, step_input(setup, 0.0, q, dq))
+    with pytest.raises(AnalyzerError, match="singular split"):
+        StepFunction(setup, compiled, "split")
+
+
+def test_step_needs_an_hqp_case() -> None:
+    setup = prepare(compressed_case("planar_insertion_idv", 0.1))
+    with pytest.raises(CaseError, match="expected 'hqp'"):
+        open_loop(setup, solver="daqp")
+
+
+def test_schedule_rows_expand_to_every_step() -> None:
+    setup = prepare(compressed_case("planar_insertion_hqp", 0.2))
+    loop = open_loop(setup, solver="qpoases")
+    rows = schedule_rows(loop)
+    assert rows.shape[0] < len(loop.plan)  # the held targets make runs of equal rows
+    expanded = np.repeat(rows, rows[:, 0].astype(int), axis=0)
+    assert expanded.shape[0] == len(loop.plan)
+    np.testing.assert_array_equal(expanded[:, 1], loop.plan)
+    np.testing.assert_array_equal(expanded[:, 2 + loop.max_weights :], loop.params)
+    for k, w in enumerate(loop.weights):
+        np.testing.assert_array_equal(expanded[k, 2 : 2 + w.size], w)
+
+
+# --------------------------------------------------------------------------- C export
+
+
+def _run_example(folder: Path, *args: str) -> list[str]:
+    subprocess.run(["make", "-s", f"CFLAGS={STRICT}"], cwd=folder, check=True, capture_output=True)
+    done = subprocess.run(
+        ["./example", *args], cwd=folder, check=True, capture_output=True, text=True
+    )
+    return done.stdout.splitlines()
+
+
+def _parse_steps(lines: list[str], nq: int) -> tuple[np.ndarray, np.ndarray]:
+    steps = [line.split() for line in lines if line.startswith("step ")]
+    plan = np.array([int(s[3]) for s in steps])
+    command = np.array([[float(x) for x in s[7 : 7 + nq]] for s in steps])
+    return plan, command
+
+
+@pytest.mark.parametrize(
+    ("name", "solver"), [("planar_insertion_hqp", "daqp"), ("joint_limit_hqp", "qrqp")]
+)
+def test_exported_step_builds_strict_and_prints_python_commands(
+    name: str, solver: str, tmp_path: Path
+) -> None:
+    setup = prepare(compressed_case(name, 0.3))
+    folder = codegen.export_step_package(setup, tmp_path / "pkg", solver=solver)
+    for file in ("main.c", "Makefile", "README.md", "schedule.bin", f"{name}_case.h"):
+        assert (folder / file).is_file(), file
+    lines = _run_example(folder)
+    loop = open_loop(setup, solver=solver)
+    plan, command = _parse_steps(lines, setup.model.nq)
+    np.testing.assert_array_equal(plan, loop.plan)
+    python = evaluate_open_loop(loop)
+    np.testing.assert_allclose(
+        command, python, rtol=0.0, atol=1e-12 * max(1.0, np.abs(python).max())
+    )
+    steps = sample_steps(loop.plan)
+    reference = reference_commands(setup, solver=solver, times=[k * loop.dt for k in steps])
+    np.testing.assert_allclose(command[steps], reference, rtol=0.0, atol=1e-9)
+    summary = [line.split()[1:] for line in lines if line.startswith("summary ")]
+    summary = [dict(zip(s[::2], s[1::2], strict=True)) for s in summary]
+    assert sorted(int(s["plan"]) for s in summary) == sorted(set(loop.plan.tolist()))
+    for s in summary:
+        median, p90, p99, worst = (int(s[k]) for k in ("median_ns", "p90_ns", "p99_ns", "max_ns"))
+        assert 0 < median <= p90 <= p99 <= worst
+        assert int(s["calls"]) == int(np.sum(loop.plan == int(s["plan"])))
+        assert int(s["qps"]) == loop.steps[int(s["plan"])].layout.nodes
+
+
+def test_codegen_main_exports_a_case(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "step"
+    assert codegen.codegen_main(["planar_insertion_hqp", "--out", str(out), "--steps", "20"]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    header = (out / "planar_insertion_hqp_case.h").read_text()
+    assert "#define STEP_NQ 3" in header and "res[1] command" in header
+    raw = np.fromfile(out / "schedule.bin", dtype=np.float64)
+    rows, width = int(raw[0]), int(raw[1])
+    assert raw.size == codegen.STEP_FILE_HEADER + rows * width
+    assert raw[codegen.STEP_FILE_HEADER :].reshape(rows, width)[:, 0].sum() == 20
+
+
+def test_case_argument_tells_cases_from_robots(tmp_path: Path) -> None:
+    assert codegen.case_argument("planar3") is None
+    assert codegen.case_argument(str(ROOT / "robots" / "panda.urdf")) is None
+    assert codegen.case_argument("planar_insertion_hqp") == ROOT / "cases/planar_insertion_hqp.toml"
+    assert codegen.case_argument(str(tmp_path / "x.toml")) == tmp_path / "x.toml"
+    assert codegen.case_argument("no_such_thing") is None
+
+
+def test_export_refuses_a_plan_the_solver_cannot_solve(tmp_path: Path) -> None:
+    """The paper's swap puts the posture (7 rows) above other tasks: a conflicting non-final
+    level, whose dependent fixed rows stop DAQP; nothing may be written then."""
+    setup = prepare(compressed_case("swap_three_tasks_hqp", 0.4))
+    with pytest.raises(SolverError, match=r"daqp.*plan"):
+        codegen.export_step_package(setup, tmp_path / "x", solver="daqp")
+    assert not (tmp_path / "x").exists()
+
+
+def test_qpoases_step_cannot_be_exported(tmp_path: Path) -> None:
+    setup = prepare(compressed_case("planar_insertion_hqp", 0.05))
+    with pytest.raises(SolverError, match="qpoases"):
+        codegen.export_step_package(setup, tmp_path / "x", solver="qpoases")
+    assert not (tmp_path / "x").exists()
