@@ -319,7 +319,12 @@ def _expand(stack: Stack, split: Mapping[str, Any]) -> Stack:
 
 
 def logged_activation(
-    name: str, state: Any, activation: Mapping[str, float], transition: str
+    name: str,
+    old: Stack,
+    new: Stack,
+    beta: float,
+    activation: Mapping[str, float],
+    transition: str,
 ) -> float:
     """The activation of a task as the controller applies it, for the log.
 
@@ -331,9 +336,9 @@ def logged_activation(
     """
     h_state = activation.get(name, 1.0)
     if transition == "abrupt":
-        in_new = any(name in level for level in state.new)
+        in_new = any(name in level for level in new)
         return 1.0 if in_new and h_state > 0.0 else 0.0
-    return schedule_activation(name, state.old, state.new, state.beta) * h_state
+    return schedule_activation(name, old, new, beta) * h_state
 
 
 class _Progress:
@@ -538,33 +543,75 @@ def _task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[
 
 
 def _task_messages(setup, state, inp, rows, u, res, val, tgt, err, activation):
-    levels_new, levels_old = level_of(state.new), level_of(state.old)
+    """One ``/analyzer/tasks`` entry per task, plus the two sub-tasks of each split task.
+
+    A split task ``n`` (Kim 2019 eq. (20)-(22)) is logged as itself and as ``n.ns`` and
+    ``n.s``, whose value is the manipulability sqrt(det(A A^T)) of ``n`` that drives the
+    activation of ``n.s`` and whose target is the ``w_max`` above which ``n.s`` is full.
+    """
     msgs = []
     for lay in setup.layouts:
         name = lay.name
-        level = levels_new.get(name, levels_old.get(name, -1))
-        r = rows[name]
-        sw = float(np.sqrt(setup.tasks[name].weight))  # residuals in the task's own units
-        residual = box_residual(r.A @ u, r.lower, r.upper) / sw
-        trunc = float("nan")
-        if 0 <= level < len(res.level_commands) and name in levels_new:
-            trunc = box_residual(r.A @ res.level_commands[level], r.lower, r.upper) / sw
-        h = logged_activation(name, state, activation, setup.case.transition)
         e = np.asarray(err[lay.dims])
+        entry = {
+            "value": val[lay.dims].tolist(),
+            "target": tgt[lay.dims].tolist(),
+            "error": e.tolist(),
+            "error_norm": float(np.linalg.norm(e)),
+        }
         msgs.append(
-            {
-                "name": name,
-                "level": int(level),
-                "activation": float(h),
-                "value": val[lay.dims].tolist(),
-                "target": tgt[lay.dims].tolist(),
-                "error": e.tolist(),
-                "error_norm": float(np.linalg.norm(e)),
-                "residual": residual,
-                "truncated_residual": None if np.isnan(trunc) else trunc,
-            }
+            _task_entry(
+                setup, name, state.old, state.new, state.beta, rows[name], u, res, activation, entry
+            )
         )
+        if name in setup.split:
+            from analyzer.tasks.singular_split import manipulability
+
+            msgs[-1]["truncated_residual"] = None  # the controller sees only the sub-tasks
+
+            w, w_max = manipulability(rows[name].A), setup.split[name].w_max
+            entry = {
+                "value": [w],
+                "target": [w_max],
+                "error": [w_max - w],
+                "error_norm": abs(w_max - w),
+            }
+            for sub in (f"{name}.ns", f"{name}.s"):
+                msgs.append(
+                    _task_entry(
+                        setup,
+                        sub,
+                        inp.old,
+                        inp.new,
+                        inp.beta,
+                        rows[sub],
+                        u,
+                        res,
+                        activation,
+                        entry,
+                        weight_of=name,
+                    )
+                )
     return msgs
+
+
+def _task_entry(setup, name, old, new, beta, r, u, res, activation, entry, weight_of=None):
+    levels_new, levels_old = level_of(new), level_of(old)
+    level = levels_new.get(name, levels_old.get(name, -1))
+    sw = float(np.sqrt(setup.tasks[weight_of or name].weight))  # residuals in task units
+    residual = box_residual(r.A @ u, r.lower, r.upper) / sw
+    trunc = None
+    if 0 <= level < len(res.level_commands) and name in levels_new:
+        trunc = box_residual(r.A @ res.level_commands[level], r.lower, r.upper) / sw
+    h = logged_activation(name, old, new, beta, activation, setup.case.transition)
+    return {
+        "name": name,
+        "level": int(level),
+        "activation": float(h),
+        **entry,
+        "residual": residual,
+        "truncated_residual": trunc,
+    }
 
 
 def _integrate(setup: Setup, q, dq, u, cmd, dt):

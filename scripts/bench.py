@@ -729,6 +729,7 @@ def reproduce_info() -> dict[str, Any]:
                     "wall_time_s": metrics["wall_time_s"],
                     "log_time_s": metrics["log_time_s"],
                     "median_step_us": 1e6 * metrics["timing"]["median_s"],
+                    "controller_s": metrics["timing"]["mean_s"] * metrics["steps"],
                 }
             )
     return {"run": run, "summary": summary, "cases": cases}
@@ -837,6 +838,7 @@ def goals_section(
     daqp_c = find(rows, "swap in progress", "daqp · generated C, C loop")
     default = find(rows, "swap in progress", "qpOASES · controller.step")
     solve = find(rows, "swap in progress", "qpOASES · its plan Function alone")
+    model = find(rows, "swap in progress", "task model alone")
     goals = [
         (
             "ID swap, generated C (daqp), median",
@@ -844,7 +846,7 @@ def goals_section(
             15.0,
             "µs",
             f"{daqp_c.qps} QPs at {daqp_c.stats.median / daqp_c.qps:.1f} µs each, task model "
-            "included",
+            f"included (≈ {model.stats.median:.1f} µs from Python)",
         ),
         (
             "ID swap, default qpOASES path, median",
@@ -867,7 +869,13 @@ def goals_section(
             goals.append((f"{label} {r.scenario} / plain, {r.path}", r.ratio, 1.3, "×", why))
     if whole is not None:
         goals.append(
-            ("`analyzer reproduce` wall time", whole["run"]["wall_s"], 180.0, "s", "see above")
+            (
+                "`analyzer reproduce` wall time",
+                whole["run"]["wall_s"],
+                180.0,
+                "s",
+                "see 'Where the time goes' above",
+            )
         )
     lines = ["| goal | measured | target | verdict | what limits it |", "|---|---|---|---|---|"]
     for name, value, target, unit, why in goals:
@@ -1022,21 +1030,26 @@ def render(results: Mapping[str, Any]) -> str:
         s, run = whole["summary"], whole["run"]
         log = sum(c["log_time_s"] for c in whole["cases"])
         loop = sum(c["wall_time_s"] for c in whole["cases"])
+        ctrl = sum(c["controller_s"] for c in whole["cases"])
+        post = s["wall_time_s"] - loop
         lines += [
             f"`analyzer reproduce` (every case, 2 kHz, logs and figures on), in a subprocess: "
             f"{run['wall_s']:.1f} s wall including start-up and compilation; its own summary: "
             f"{s['steps']} control steps in {s['wall_time_s']:.1f} s ({s['steps_per_s']:.0f} "
             f"steps/s). Peak RSS {run['maxrss_kib'] / 1024:.0f} MiB.",
             "",
-            f"Logging (RunLogger.log_time_s, summed over the cases): {log:.1f} s of "
-            f"{loop:.1f} s spent in the run loops ({100 * log / loop:.0f} %), "
-            f"{1e6 * log / s['steps']:.0f} µs per step.",
+            f"Where the {s['wall_time_s']:.0f} s go (from each case's metrics.json): run loops "
+            f"{loop:.0f} s — controller.step {ctrl:.0f} s (mean step time × steps), logging "
+            f"{log:.0f} s (RunLogger.log_time_s: {100 * log / loop:.0f} % of the loops, "
+            f"{1e6 * log / s['steps']:.0f} µs per step), the rest {loop - ctrl - log:.0f} s (task "
+            f"evaluation, StepInput packing, integration, schedule) — then {post:.0f} s after "
+            "the loops: reading each MCAP back for metrics, figures and REPORT.md.",
             "",
-            "| case | steps | loop s | log s | median controller µs |",
-            "|---|---|---|---|---|",
+            "| case | steps | loop s | controller s | log s | median controller µs |",
+            "|---|---|---|---|---|---|",
             *[
-                f"| {c['name']} | {c['steps']} | {c['wall_time_s']:.1f} | {c['log_time_s']:.1f} | "
-                f"{c['median_step_us']:.0f} |"
+                f"| {c['name']} | {c['steps']} | {c['wall_time_s']:.1f} | "
+                f"{c['controller_s']:.1f} | {c['log_time_s']:.1f} | {c['median_step_us']:.0f} |"
                 for c in whole["cases"]
             ],
             "",

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from analyzer import codegen
-from analyzer.case import parse_case
+from analyzer.case import list_cases, load_case, parse_case
 from analyzer.errors import AnalyzerError, CaseError, SolverError
 from analyzer.simulation import prepare, simulate
 from analyzer.step import (
@@ -95,19 +95,15 @@ def test_step_input_is_what_the_run_loop_builds(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------------- step Function
 
-PAPER_HQP_CASES = [
-    "planar_insertion_hqp",
-    "swap_three_tasks_hqp",
-    "swap_three_tasks_abrupt",
-    "joint_limit_hqp",
-    "obstacle_hqp",
-]
+PAPER_HQP_CASES = sorted(p.stem for p in list_cases() if load_case(p).controller == "hqp")
 
 
 @pytest.mark.parametrize("name", PAPER_HQP_CASES)
 def test_compiled_step_equals_the_reference_path(name: str) -> None:
     """ONE Function (model + every QP) == per-QP Python calls, same solver, on every plan."""
     setup = prepare(compressed_case(name, 0.4))
+    if setup.split:
+        pytest.skip("singular split (numpy QR): not one Function, see the refusal test")
     solver = setup.case.controller_options.get("solver", "qpoases")
     loop = open_loop(setup, solver=solver)
     steps = sample_steps(loop.plan)

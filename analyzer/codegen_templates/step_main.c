@@ -124,7 +124,7 @@ static long long st_percentile(const long long* sorted, long long n, double q) {
 
 /* The schedule file: a header of STEP_FILE_HEADER doubles, then rows (see the case
  * header). Returns the rows (caller frees) and their number, or NULL on error. */
-static double* st_read(const char* path, long long* n_rows, long long* n_steps) {
+static double* st_read(const char* path, long long* n_rows) {
   FILE* f = fopen(path, "rb");
   double header[STEP_FILE_HEADER];
   double* rows;
@@ -150,7 +150,6 @@ static double* st_read(const char* path, long long* n_rows, long long* n_steps) 
     return NULL;
   }
   fclose(f);
-  *n_steps = 0;
   for (r = 0; r < *n_rows; ++r) {
     int plan = (int)rows[r * STEP_ROW_WIDTH + 1];
     if (plan < 0 || plan >= STEP_N_PLANS || rows[r * STEP_ROW_WIDTH] < 1) {
@@ -158,18 +157,18 @@ static double* st_read(const char* path, long long* n_rows, long long* n_steps) 
       free(rows);
       return NULL;
     }
-    *n_steps += (long long)rows[r * STEP_ROW_WIDTH];
   }
   return rows;
 }
 
 int main(int argc, char** argv) {
   const char* path = "schedule.bin";
-  long long n_rows, n_steps, r, c, k, repeat = 1;
+  long long n_rows, r, c, k, repeat = 1;
   int a, j, quiet = 0, status = 0;
   double* rows;
   st_plan plans[STEP_N_PLANS];
   int opened[STEP_N_PLANS] = {0};
+  long long calls[STEP_N_PLANS] = {0}; /* control steps of each plan in the schedule */
 
   for (a = 1; a < argc; ++a) {
     if (strcmp(argv[a], "-q") == 0) {
@@ -187,12 +186,16 @@ int main(int argc, char** argv) {
     fprintf(stderr, "-r: expected a positive repeat count\n");
     return 2;
   }
-  rows = st_read(path, &n_rows, &n_steps);
+  rows = st_read(path, &n_rows);
   if (rows == NULL) return 2;
 
-  for (r = 0; r < n_rows; ++r) opened[(int)rows[r * STEP_ROW_WIDTH + 1]] = 1;
+  for (r = 0; r < n_rows; ++r) {
+    j = (int)rows[r * STEP_ROW_WIDTH + 1];
+    opened[j] = 1;
+    calls[j] += (long long)rows[r * STEP_ROW_WIDTH];
+  }
   for (j = 0; j < STEP_N_PLANS; ++j) {
-    if (opened[j] && st_open(j, &plans[j], n_steps * repeat)) {
+    if (opened[j] && st_open(j, &plans[j], calls[j] * repeat)) {
       fprintf(stderr, "%s: work size query or checkout failed\n", st_functions[j].name);
       return 1;
     }
