@@ -20,10 +20,13 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
+import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -341,6 +344,50 @@ def logged_activation(
     return schedule_activation(name, old, new, beta) * h_state
 
 
+_QPOASES_BANNER = (
+    "qpOASES -- An Implementation of the Online Active Set Strategy.",
+    "Copyright (C) 2007-2015 by Hans Joachim Ferreau, Andreas Potschka,",
+    "Christian Kirches et al. All rights reserved.",
+    "qpOASES is distributed under the terms of the",
+    "GNU Lesser General Public License 2.1 in the hope that it will be",
+    "useful, but WITHOUT ANY WARRANTY; without even the implied warranty",
+    "of MERCHANTABILITY or FITNESS FOR A PARTICULAR PURPOSE.",
+    "See the GNU Lesser General Public License for more details.",
+)
+
+
+@contextlib.contextmanager
+def native_stdout_filtered() -> Iterator[None]:
+    """Capture what native code (qpOASES, CasADi) prints on file descriptor 1 during a run.
+
+    qpOASES prints its LGPL licence banner on the first solve of every solver instance,
+    and a run builds dozens; afterwards the banner is printed once and everything else the
+    native code printed is passed through unchanged, so nothing is hidden.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            lines = [ln for ln in text.splitlines() if ln.strip() not in _QPOASES_BANNER]
+            if len(lines) != len(text.splitlines()) and not _BANNER_SHOWN:
+                _BANNER_SHOWN.append(True)
+                print("\n".join(_QPOASES_BANNER[:3]) + "\n" + " ".join(_QPOASES_BANNER[3:]))
+            rest = "\n".join(ln for ln in lines if ln.strip())
+            if rest:
+                print(rest)
+
+
+_BANNER_SHOWN: list[bool] = []
+
+
 class _Progress:
     """A one-line progress bar on stderr with steps/s and ETA (only on long runs)."""
 
@@ -414,17 +461,20 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
     bar = _Progress(case.name, steps, progress and steps >= 2000)
     t_wall = time.perf_counter()
     mcap_path.parent.mkdir(parents=True, exist_ok=True)
-    with RunLogger(
-        mcap_path,
-        case=case_metadata(case),
-        environment=environment_info(),
-        urdf_path=case.robot,
-        link_names=model.link_names,
-        link_poses=setup.link_poses,
-        visuals=model.visuals,
-        extra_entities=_scene_entities(extra),
-        tf_rate_hz=case.tf_rate_hz,
-    ) as log:
+    with (
+        native_stdout_filtered(),
+        RunLogger(
+            mcap_path,
+            case=case_metadata(case),
+            environment=environment_info(),
+            urdf_path=case.robot,
+            link_names=model.link_names,
+            link_poses=setup.link_poses,
+            visuals=model.visuals,
+            extra_entities=_scene_entities(extra),
+            tf_rate_hz=case.tf_rate_hz,
+        ) as log,
+    ):
         log.event(0.0, f"start: stack {_fmt(case.schedule[0].stack)}")
         pending = list(setup.schedule.events)
         for k in range(steps + 1):
