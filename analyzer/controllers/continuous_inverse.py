@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
@@ -11,6 +11,7 @@ from analyzer.controllers.base import StepInput, StepResult
 from analyzer.controllers.pinv import (
     CascadeLevel,
     LevelInverse,
+    PinvController,
     PinvOptions,
     activations,
     cascade,
@@ -18,7 +19,6 @@ from analyzer.controllers.pinv import (
     new_level_positions,
     pinv_pair,
     reorder_reason,
-    setup,
     stack_problem,
     step_result,
     subset_weights,
@@ -76,7 +76,7 @@ def continuous_level_inverse(
     return continuous_inverse(A, level.sizes, level.h, options, scale)
 
 
-class ContinuousInverseController:
+class ContinuousInverseController(PinvController):
     """Prioritized IK with the continuous inverse ``(J_k N_{k-1})^{⊕H_k}`` at every level.
 
     One level: ``dq = J^{⊕H} x`` (Lee 2012 eq. (I.7)), equal to the IDV of equal-priority
@@ -115,21 +115,7 @@ class ContinuousInverseController:
     """
 
     name: ClassVar[str] = "continuous_inverse"
-    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"continuous_inverse", "idv"})
-    equality_only: ClassVar[bool] = True
-
-    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
-        """Validate the arguments (ValueError naming the offending one) and parse options."""
-        self.nq = int(nq)
-        self.options = setup(
-            self.name,
-            nq=nq,
-            level=level,
-            transition=transition,
-            transitions=self.transitions,
-            options=options,
-        )
 
     @classmethod
     def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:

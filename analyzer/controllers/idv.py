@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
 from analyzer.controllers.pinv import (
     CascadeResult,
+    PinvController,
     PinvOptions,
     StackProblem,
     activations,
@@ -17,7 +18,6 @@ from analyzer.controllers.pinv import (
     failed_result,
     new_level_positions,
     reorder_reason,
-    setup,
     stack_problem,
     step_result,
     union_stack,
@@ -122,7 +122,7 @@ def idv_solve(problem: StackProblem, nq: int, options: PinvOptions) -> IDVSoluti
     return IDVSolution(final, cascades, sum(r.solves for r in memo.values()))
 
 
-class IDVController:
+class IDVController(PinvController):
     """Lee 2012 intermediate desired value (IDV) controller, n levels, several tasks a level.
 
     Each step runs the stack of the event (``inp.new`` outside events, the union stack of
@@ -145,21 +145,7 @@ class IDVController:
     """
 
     name: ClassVar[str] = "idv"
-    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"idv"})
-    equality_only: ClassVar[bool] = True
-
-    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
-        """Validate the arguments (ValueError naming the offending one) and parse options."""
-        self.nq = int(nq)
-        self.options = setup(
-            self.name,
-            nq=nq,
-            level=level,
-            transition=transition,
-            transitions=self.transitions,
-            options=options,
-        )
 
     @classmethod
     def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:

@@ -4,18 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
 from analyzer.controllers.pinv import (
     CascadeResult,
+    PinvController,
     PinvOptions,
     StackProblem,
     cascade,
     failed_result,
-    setup,
     stack_problem,
     step_result,
     subset_weights,
@@ -40,7 +40,7 @@ class _Cascades:
         return self.done[key]
 
 
-class LinearBlendController:
+class LinearBlendController(PinvController):
     """``dq = (1 - beta) dq_old + beta dq_new`` with null-space solutions of both stacks.
 
     ``dq_old`` / ``dq_new`` are the classical prioritized solutions (see
@@ -72,26 +72,7 @@ class LinearBlendController:
     """
 
     name: ClassVar[str] = "linear"
-    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"linear"})
-    equality_only: ClassVar[bool] = True
-
-    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
-        """Validate the arguments (ValueError naming the offending one) and parse options."""
-        self.nq = int(nq)
-        self.options = setup(
-            self.name,
-            nq=nq,
-            level=level,
-            transition=transition,
-            transitions=self.transitions,
-            options=options,
-        )
-
-    @classmethod
-    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
-        """Every stack change is supported (whole solutions are blended)."""
-        return None
 
     def step(self, inp: StepInput) -> StepResult:
         """One command: the blend of the old- and new-stack solutions."""

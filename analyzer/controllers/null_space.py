@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
-from analyzer.controllers.pinv import cascade, failed_result, setup, stack_problem, step_result
-from analyzer.stack import Stack, stack_tasks
+from analyzer.controllers.pinv import (
+    PinvController,
+    cascade,
+    failed_result,
+    stack_problem,
+    step_result,
+)
+from analyzer.stack import stack_tasks
 
 
-class NullSpaceController:
+class NullSpaceController(PinvController):
     """Siciliano–Slotine recursion over the new stack (Lee 2012 eq. (14)–(16), (23)–(25)).
 
     ``dq_k = dq_{k-1} + (J_k N_{k-1})^+ (x_k - J_k dq_{k-1})``,
@@ -36,26 +42,7 @@ class NullSpaceController:
     """
 
     name: ClassVar[str] = "null_space"
-    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
     transitions: ClassVar[frozenset[str]] = frozenset({"abrupt"})
-    equality_only: ClassVar[bool] = True
-
-    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
-        """Validate the arguments (ValueError naming the offending one) and parse options."""
-        self.nq = int(nq)
-        self.options = setup(
-            self.name,
-            nq=nq,
-            level=level,
-            transition=transition,
-            transitions=self.transitions,
-            options=options,
-        )
-
-    @classmethod
-    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
-        """Every stack change is supported (the new stack is used from the event on)."""
-        return None
 
     def step(self, inp: StepInput) -> StepResult:
         """One command: the cascade over the tasks of ``inp.new`` with activation > 0."""

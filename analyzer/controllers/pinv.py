@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
@@ -516,3 +516,32 @@ def failed_result(nq: int, exc: Exception) -> StepResult:
     return StepResult(
         command=np.full(nq, np.nan), found=False, status=f"linear algebra failed: {exc}"
     )
+
+
+class PinvController:
+    """What the Lee 2012 pseudo-inverse controllers share: velocity level, equality tasks,
+    the constructor contract of :class:`~analyzer.controllers.base.Controller` and option
+    parsing by :func:`setup`. Subclasses set ``name`` and ``transitions`` and write ``step``.
+    """
+
+    name: ClassVar[str]
+    levels: ClassVar[frozenset[str]] = frozenset({"velocity"})
+    transitions: ClassVar[frozenset[str]]
+    equality_only: ClassVar[bool] = True
+
+    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
+        """Validate the arguments (ValueError naming the offending one) and parse options."""
+        self.nq = int(nq)
+        self.options = setup(
+            self.name,
+            nq=nq,
+            level=level,
+            transition=transition,
+            transitions=self.transitions,
+            options=options,
+        )
+
+    @classmethod
+    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
+        """None: every stack change is supported unless a subclass says otherwise."""
+        return None
