@@ -135,5 +135,3 @@ class CaseTable:
         if not isinstance(value, Mapping):
             raise self.error(name, "a table", value)
         return CaseTable(value, self.key(name), self.file)
-
-

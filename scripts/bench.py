@@ -874,7 +874,7 @@ def goals_section(
                 whole["run"]["wall_s"],
                 180.0,
                 "s",
-                "see 'Where the time goes' above",
+                "see the breakdown under 'Whole reproduction'",
             )
         )
     lines = ["| goal | measured | target | verdict | what limits it |", "|---|---|---|---|---|"]

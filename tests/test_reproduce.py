@@ -32,10 +32,16 @@ def test_report_quotes_claims_and_metrics(tmp_path):
         "continuity": {"jump_ratio": 42.0, "max_command_jump": 1.5},
         "priority_violation": {"ee": {"max": 1e-9, "mean": 1e-10}},
         "timing": {"median_s": 2e-5, "p99_s": 5e-5, "qp_count_min": 2, "qp_count_max": 6},
-        "case": {"name": "x", "controller": "hqp", "transition": "hqp", "level": "torque",
-                 "paper_source": "Kim 2019 Fig. 7"},
-        "paper_claims": [{"claim": "max joint", "paper": "9.1 deg", "measured": 8.25,
-                          "unit": "deg"}],
+        "case": {
+            "name": "x",
+            "controller": "hqp",
+            "transition": "hqp",
+            "level": "torque",
+            "paper_source": "Kim 2019 Fig. 7",
+        },
+        "paper_claims": [
+            {"claim": "max joint", "paper": "9.1 deg", "measured": 8.25, "unit": "deg"}
+        ],
     }
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "metrics.json").write_text(json.dumps(m))
