@@ -33,6 +33,9 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="run every paper case and write REPORT.md")
     rep.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output root (results/)")
     rep.add_argument("--cases", nargs="*", default=None, help="only these cases")
+    rep.add_argument(
+        "--jobs", type=int, default=None, help="worker processes (default: the number of cores)"
+    )
     _common_run_flags(rep)
 
     report = sub.add_parser("report", help="recompute metrics from MCAP logs")
@@ -89,6 +92,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             codegen=not args.no_codegen,
             figures=not args.no_figures,
             progress=not args.quiet,
+            jobs=args.jobs,
         )
         return 0
     if args.command == "report":

@@ -7,7 +7,10 @@ what those files give.
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
+import multiprocessing
+import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -28,31 +31,46 @@ def reproduce(
     codegen: bool = True,
     figures: bool = True,
     progress: bool = True,
+    jobs: int | None = None,
 ) -> Path:
     """Run the cases (default: every case in ``cases/``) and write ``REPORT.md``.
+
+    Every case is validated (and its compiled functions built) before any runs; then the
+    cases run in ``jobs`` worker processes (default: the number of cores, at most 2 on
+    this project's machines), longest first. Each case is independent and deterministic,
+    so the results do not depend on ``jobs``; only the wall time does.
 
     Returns:
         The path of the written report.
     """
-    from analyzer.simulation import prepare, run_prepared
+    from analyzer.simulation import prepare
 
     paths = [load_case(c).file for c in cases] if cases else list_cases()
     loaded = [load_case(p) for p in paths]
-    setups = [prepare(c, codegen=codegen) for c in loaded]  # fail before writing anything
+    for case in loaded:
+        prepare(case, codegen=codegen)  # fail before writing anything; warms the C cache
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(loaded)))
+    order = sorted(range(len(loaded)), key=lambda i: -loaded[i].steps)
+    args = [(str(loaded[i].file), str(out_root), codegen, figures) for i in order]
     t0 = time.perf_counter()
-    names = []
-    total_steps = 0
-    for setup in setups:
-        res = run_prepared(setup, out_root, progress=progress, figures=figures)
-        total_steps += res.steps
-        names.append(setup.case.name)
-        print(
-            f"{setup.case.name:<34} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
-            f"({res.steps_per_s:5.0f} steps/s) failed {res.failed_steps}"
-        )
+    done: list[dict[str, Any]] = []
+    if jobs == 1:
+        for a in args:
+            done.append(_run_one(*a, progress=progress))
+            print(done[-1]["line"], flush=True)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
+            futures = [pool.submit(_run_one, *a) for a in args]
+            for f in concurrent.futures.as_completed(futures):
+                done.append(f.result())
+                print(done[-1]["line"], flush=True)
     wall = time.perf_counter() - t0
+    names = [c.name for c in loaded]
+    total_steps = sum(d["steps"] for d in done)
     summary = {
         "cases": names,
+        "jobs": jobs,
         "wall_time_s": wall,
         "steps": total_steps,
         "steps_per_s": total_steps / wall if wall > 0 else None,
@@ -60,8 +78,27 @@ def reproduce(
     (Path(out_root) / "reproduce.json").write_text(json.dumps(summary, indent=2) + "\n")
     report = Path(out_root) / "REPORT.md"
     report.write_text(build_report(Path(out_root), names))
-    print(f"reproduce: {len(names)} cases, {total_steps} steps in {wall:.1f} s -> {report}")
+    print(
+        f"reproduce: {len(names)} cases, {total_steps} steps in {wall:.1f} s "
+        f"({jobs} processes) -> {report}"
+    )
     return report
+
+
+def _run_one(
+    case_file: str, out_root: str, codegen: bool, figures: bool, progress: bool = False
+) -> dict[str, Any]:
+    """Run one case (in a worker process); returns a summary line and the step count."""
+    from analyzer.simulation import run_case
+
+    res = run_case(
+        load_case(case_file), Path(out_root), codegen=codegen, progress=progress, figures=figures
+    )
+    line = (
+        f"{res.name:<34} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
+        f"({res.steps_per_s:5.0f} steps/s) failed {res.failed_steps}"
+    )
+    return {"line": line, "steps": res.steps}
 
 
 def _fmt(value: Any) -> str:
