@@ -507,11 +507,15 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
                 mass_matrix=None if M is None else M.copy(),
                 bias=None if h is None else h.copy(),
             )
+            bad = _non_finite_task(rows, q, dq)
             t0 = time.perf_counter_ns()
-            try:
-                res = ctrl.step(inp)
-            except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
-                res = StepResult(command=np.full(nq, np.nan), found=False, status=str(exc))
+            if bad:  # never hand NaN to a solver: the step fails, the fallback applies
+                res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
+            else:
+                try:
+                    res = ctrl.step(inp)
+                except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+                    res = StepResult(command=np.full(nq, np.nan), found=False, status=str(exc))
             step_time = (time.perf_counter_ns() - t0) * 1e-9
             u = np.asarray(res.command, dtype=float)
             ok = bool(res.found) and u.shape == (nq,) and bool(np.all(np.isfinite(u)))
@@ -558,6 +562,16 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
         float(log.log_time_s),
         stopped,
     )
+
+
+def _non_finite_task(rows: Mapping[str, TaskRows], q: np.ndarray, dq: np.ndarray) -> str:
+    """Why the step's inputs are unusable (NaN state, NaN/inf Jacobian, NaN bound), or ''."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        return "non-finite state (q or dq)"
+    for name, r in rows.items():
+        if not np.all(np.isfinite(r.A)) or np.isnan(r.lower).any() or np.isnan(r.upper).any():
+            return f"non-finite rows of task {name!r}"
+    return ""
 
 
 def _fmt(stack: Stack) -> str:

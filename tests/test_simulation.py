@@ -190,3 +190,25 @@ def test_bad_input_needing_the_model(change, key, tmp_path):
     with pytest.raises(CaseError) as info:
         prepare(parse_case(raw, path))
     assert info.value.key == key and str(path) in str(info.value)
+
+
+def test_non_finite_task_rows_never_reach_the_controller(tmp_path):
+    case = short_case("planar_insertion_hqp", duration=0.01)
+    setup = prepare(case)
+    evaluate = setup.task_eval
+    calls = []
+
+    def poisoned(*args):
+        out = list(evaluate(*args))
+        calls.append(1)
+        if len(calls) > 3:
+            out[0] = out[0].copy()
+            out[0][0, 0] = np.nan
+        return out
+
+    setup.task_eval = poisoned
+    res = simulate(setup, tmp_path / "run.mcap", progress=False)
+    solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
+    assert all(m["found"] for m in solver[:3])
+    assert all(not m["found"] and "non-finite rows of task 'ee'" in m["status"] for m in solver[3:])
+    assert res.failed_steps == len(solver) - 3
