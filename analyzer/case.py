@@ -33,6 +33,7 @@ on_failure             no         ``hold`` (default: keep the last good command)
 
 from __future__ import annotations
 
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -143,9 +144,9 @@ def load_case(path: str | Path) -> Case:
     """
     path = resolve_case_path(path)
     try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(path, "<toml>", f"valid TOML ({exc})") from None
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise CaseError(path, "<toml>", f"valid UTF-8 TOML ({exc})") from None
     return parse_case(raw, path)
 
 
@@ -154,11 +155,15 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     top = CaseTable(raw, "", file)
     top.check_keys(_TOP_KEYS)
     name = top.string("name")
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name in {".", ".."}:
+        raise top.error("name", "a folder-safe name (letters, digits, _ . -)", name)
     level = top.string("level", LEVELS)
     duration = top.number("duration", positive=True)
     dt = top.number("dt", positive=True)
     if dt >= duration:
         raise top.error("dt", f"a control period smaller than duration = {duration}", dt)
+    if abs(duration / dt - round(duration / dt)) > 1e-6:
+        raise top.error("dt", f"a period that divides duration = {duration} s", dt)
     default_integrator = "euler" if level == "velocity" else "semi_implicit_euler"
     profile = top.string("profile", PROFILES, default="cubic")
 
@@ -179,7 +184,7 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
             )
         names[tname] = i
 
-    schedule = _parse_schedule(raw.get("schedule"), file, set(names), profile, duration)
+    schedule = _parse_schedule(raw.get("schedule"), file, set(names), profile, duration, dt)
     log = _optional_table(top, "log")
     log.check_keys({"tf_rate_hz"})
     return Case(
@@ -210,7 +215,12 @@ def _optional_table(top: CaseTable, name: str) -> CaseTable:
 
 
 def _parse_schedule(
-    entries: Any, file: Path | None, task_names: set[str], profile: str, duration: float
+    entries: Any,
+    file: Path | None,
+    task_names: set[str],
+    profile: str,
+    duration: float,
+    dt: float,
 ) -> tuple[ScheduleEntry, ...]:
     if not isinstance(entries, list) or not entries:
         raise CaseError(file, "schedule", "a non-empty array of tables [[schedule]]", entries)
@@ -226,14 +236,19 @@ def _parse_schedule(
         dur = entry.number("duration", 0.0, nonnegative=True)
         if i == 0 and t != 0.0:
             raise entry.error("t", "0 for the first schedule entry", t)
-        if i > 0 and t < busy_until:
-            raise entry.error("t", f"a time >= {busy_until} (end of the previous transition)", t)
-        if t > duration:
-            raise entry.error("t", f"a time within the run duration {duration} s", t)
+        if i > 0 and (t < busy_until or t <= out[-1].t):
+            raise entry.error(
+                "t", f"a time > {out[-1].t} and >= {busy_until} (end of the previous transition)", t
+            )
+        if t >= duration:
+            raise entry.error("t", f"a time before the end of the run ({duration} s)", t)
+        if 0.0 < dur < dt:
+            raise entry.error("duration", f"0 (abrupt) or at least one period dt = {dt} s", dur)
         busy_until = t + dur
         stack = e.get("stack")
         if (
             not isinstance(stack, list)
+            or not stack
             or not all(isinstance(level, list) and level for level in stack)
             or not all(isinstance(n, str) for level in stack for n in level)
         ):
@@ -272,3 +287,16 @@ def _resolve_robot(robot: str, file: Path | None) -> Path:
         "an existing URDF file (relative to the case file, then the repo root)",
         robot,
     )
+
+
+def check_unique_names(cases: list[Case]) -> None:
+    """Two cases of one run must not write the same result folder ``<out>/<name>``.
+
+    Raises:
+        CaseError: on the second case with a name already taken.
+    """
+    seen: dict[str, Path | None] = {}
+    for c in cases:
+        if c.name in seen:
+            raise c.error("name", f"a name not used by {seen[c.name]} in the same run", c.name)
+        seen[c.name] = c.file

@@ -17,6 +17,7 @@ and of its metrics, registered in :data:`QUANTITIES`; the measured values are st
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -108,8 +109,47 @@ QUANTITIES: dict[str, Callable[..., Any]] = {
 }
 
 
+_TASK_ARGS = ("task", "outer", "inner")
+
+
+def check_claims(case: Any, tasks: Mapping[str, Any], nq: int) -> None:
+    """Validate ``[[paper.claims]]`` before a run: known quantity, fitting arguments,
+    existing task names and joint indices.
+
+    Raises:
+        CaseError: naming ``paper.claims[i]`` and what was expected.
+    """
+    claims = (case.paper or {}).get("claims", [])
+    if not isinstance(claims, list):
+        raise case.error("paper.claims", "an array of tables [[paper.claims]]", claims)
+    for i, claim in enumerate(claims):
+        key = f"paper.claims[{i}]"
+        if not isinstance(claim, Mapping) or claim.get("quantity") not in QUANTITIES:
+            got = claim.get("quantity") if isinstance(claim, Mapping) else claim
+            raise case.error(f"{key}.quantity", f"one of {sorted(QUANTITIES)}", got)
+        args = claim.get("args", {})
+        if not isinstance(args, Mapping):
+            raise case.error(f"{key}.args", "a table of arguments", args)
+        try:
+            inspect.signature(QUANTITIES[claim["quantity"]]).bind(None, None, **args)
+        except TypeError as exc:
+            raise case.error(
+                f"{key}.args", f"arguments of {claim['quantity']} ({exc})", dict(args)
+            ) from None
+        for name in _TASK_ARGS:
+            if name in args and args[name] not in tasks:
+                raise case.error(f"{key}.args.{name}", f"a task name ({sorted(tasks)})", args[name])
+        joint = args.get("joint")
+        if joint is not None and not (isinstance(joint, int) and 0 <= joint < nq):
+            raise case.error(f"{key}.args.joint", f"a joint index in [0, {nq})", joint)
+
+
 def measure_claims(run: Any, metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """Evaluate the ``[paper]`` claims recorded in the run's case metadata."""
+    """Evaluate the ``[paper]`` claims recorded in the run's case metadata.
+
+    A claim that cannot be evaluated on this log (e.g. a truncated run) is reported with
+    ``measured = None`` and its ``error``, never dropped.
+    """
     paper = run.case.get("paper") or {}
     out = []
     for claim in paper.get("claims", []):
@@ -118,7 +158,7 @@ def measure_claims(run: Any, metrics: Mapping[str, Any]) -> list[dict[str, Any]]
         out.append(
             {
                 "claim": claim.get("claim", claim["quantity"]),
-                "quantity": claim["quantity"],
+                "quantity": claim.get("quantity"),
                 "args": claim.get("args", {}),
                 "paper": claim.get("paper", ""),
                 "unit": claim.get("unit", ""),

@@ -71,6 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. --out is a file, a folder is not writable
+        print(f"analyzer: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(
             "analyzer: interrupted (logs written so far are finished and readable)", file=sys.stderr
@@ -117,12 +120,14 @@ def _cmd_list() -> int:
 
 
 def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
-    from analyzer.case import load_case
+    from analyzer.case import check_unique_names, load_case
     from analyzer.report import format_metrics_summary
     from analyzer.simulation import prepare, run_prepared
 
     # validate every case (and build its compiled functions) before running any
-    setups = [prepare(load_case(n), codegen=not args.no_codegen) for n in names]
+    cases = [load_case(n) for n in names]
+    check_unique_names(cases)
+    setups = [prepare(c, codegen=not args.no_codegen) for c in cases]
     for setup in setups:
         res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
         print(
@@ -143,6 +148,8 @@ def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
         if not path.is_file():
             raise AnalyzerError(f"{path}: expected an existing run.mcap file")
         run = read_run(path)
+        if run.steps == 0:
+            raise AnalyzerError(f"{path}: expected at least one complete logged step, found none")
         name = str(run.case.get("name", path.parent.name))
         metrics[name if name not in metrics else str(path)] = run_metrics(run)
     if as_json:

@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from analyzer.case import list_cases, load_case
+from analyzer.case import check_unique_names, list_cases, load_case
 
 PAPERS = {
     "Lee 2012": "Lee, Mansard, Park 2012 — intermediate desired values (IDV), velocity level",
@@ -45,8 +45,9 @@ def reproduce(
     """
     from analyzer.simulation import prepare
 
-    paths = [load_case(c).file for c in cases] if cases else list_cases()
+    paths = list(dict.fromkeys(load_case(c).file for c in cases)) if cases else list_cases()
     loaded = [load_case(p) for p in paths]
+    check_unique_names(loaded)
     for case in loaded:
         prepare(case, codegen=codegen)  # fail before writing anything; warms the C cache
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(loaded)))

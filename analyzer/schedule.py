@@ -16,6 +16,9 @@ from analyzer.activation import PROFILES, progress
 from analyzer.case import ScheduleEntry
 from analyzer.stack import Stack, restrict, stack_tasks
 
+TIME_TOLERANCE = 1e-9
+"""s: an event at t starts at the step k whose k * dt is within this of t (float steps)."""
+
 EVENT_KINDS = ("insertion", "removal", "replacement", "swap", "reorder", "compound")
 
 
@@ -74,15 +77,16 @@ def classify_event(old: Stack, new: Stack) -> tuple[str, tuple[str, ...], tuple[
     inserted = tuple(n for n in stack_tasks(new) if n not in old_names)
     removed = tuple(n for n in stack_tasks(old) if n not in new_names)
     common = old_names & new_names
-    same_order = restrict(old, common) == restrict(new, common)
+    same_order = _levels(restrict(old, common)) == _levels(restrict(new, common))
     if not inserted and not removed:
-        if same_order and old == new:
+        if same_order:  # equal priority: the order of names inside a level is irrelevant
             return "none", (), ()
         if len(old) == len(new):
-            diff = [i for i, (a, b) in enumerate(zip(old, new, strict=True)) if a != b]
-            if len(diff) == 2 and old[diff[0]] == new[diff[1]] and old[diff[1]] == new[diff[0]]:
+            o, n = _levels(old), _levels(new)
+            diff = [i for i, (a, b) in enumerate(zip(o, n, strict=True)) if a != b]
+            if len(diff) == 2 and o[diff[0]] == n[diff[1]] and o[diff[1]] == n[diff[0]]:
                 return "swap", (), ()
-        return ("reorder" if not same_order else "compound"), (), ()
+        return "reorder", (), ()
     if same_order and not removed:
         return "insertion", inserted, removed
     if same_order and not inserted:
@@ -94,6 +98,10 @@ def classify_event(old: Stack, new: Stack) -> tuple[str, tuple[str, ...], tuple[
         if swapped == new:
             return "replacement", inserted, removed
     return "compound", inserted, removed
+
+
+def _levels(stack: Stack) -> tuple[frozenset[str], ...]:
+    return tuple(frozenset(level) for level in stack)
 
 
 def derive_events(entries: Sequence[ScheduleEntry]) -> tuple[Event, ...]:
@@ -118,10 +126,10 @@ class Schedule:
 
     def state(self, t: float) -> StackState:
         """Nominal stacks and progress at time ``t`` (s)."""
-        i = bisect.bisect_right(self._times, t) - 1
+        i = bisect.bisect_right(self._times, t + TIME_TOLERANCE) - 1
         entry = self.entries[max(i, 0)]
         event = next((e for e in self.events if e.index == i), None)
-        if event is None or t >= event.end:
+        if event is None or t + TIME_TOLERANCE >= event.end:
             return StackState(entry.stack, entry.stack, 1.0, None)
         beta = float(PROFILES[event.profile](progress(t, event.t, event.duration)))
         if beta >= 1.0:

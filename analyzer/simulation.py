@@ -37,7 +37,7 @@ import numpy as np
 from analyzer.case import Case
 from analyzer.controllers import CONTROLLERS, StepInput, StepResult, TaskRows, controller_class
 from analyzer.errors import AnalyzerError, CaseError, ModelError
-from analyzer.schedule import Schedule
+from analyzer.schedule import TIME_TOLERANCE, Schedule
 from analyzer.stack import Stack, level_of, schedule_activation
 
 
@@ -200,6 +200,9 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
                 [list(level) for level in ev.new],
             )
 
+    from analyzer.claims import check_claims
+
+    check_claims(case, tasks, model.nq)
     task_eval, layouts, dynamics = _build_task_function(case, model, tasks, codegen)
     link_poses = _build_link_poses(case, model, codegen)
     dq0 = np.zeros(model.nq) if case.initial_dq is None else np.array(case.initial_dq)
@@ -480,7 +483,7 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
         for k in range(steps + 1):
             t = k * dt
             state = setup.schedule.state(t)
-            while pending and pending[0].t <= t:
+            while pending and pending[0].t <= t + TIME_TOLERANCE:
                 ev = pending.pop(0)
                 log.event(
                     ev.t,
@@ -495,6 +498,8 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
             A, lo, up, val, tgt, err, sig = out[:7]
             rows, activation = _task_rows(setup, A, lo, up, sig)
             M, h = (out[7], out[8]) if case.level != "velocity" else (None, None)
+            if k == 0 and case.level == "torque":
+                last_cmd = h.copy()  # fallback before any good step: hold u = 0 (tau = h)
             inp = StepInput(
                 t=t,
                 q=q.copy(),
@@ -526,6 +531,9 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
                 cmd = last_cmd
                 u = cmd if case.level != "torque" else np.linalg.solve(M, cmd - h)
             task_msgs = _task_messages(setup, state, inp, rows, u, res, val, tgt, err, activation)
+            status = str(res.status)
+            if ok and not _messages_finite(task_msgs):  # flag it in the log too, not only here
+                ok, status = False, "non-finite task value (logged as null)"
             sane = log.step(
                 t=t,
                 q=q,
@@ -536,12 +544,12 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
                 stack=[list(lv) for lv in state.new],
                 step_time_s=step_time,
                 qp_count=int(res.qp_count),
-                status=str(res.status),
+                status=status,
                 found=ok,
             )
             if not ok or not sane:
                 failed += 1
-                why = res.status if not ok else "non-finite value in the log (replaced by null)"
+                why = status if not ok else "non-finite value in the log (replaced by null)"
                 log.event(t, f"step {k} failed: {why}", level="WARNING", name="solver")
                 if case.on_failure == "stop":
                     log.event(t, "run stopped (on_failure = 'stop')", level="ERROR")
@@ -562,6 +570,24 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
         float(log.log_time_s),
         stopped,
     )
+
+
+def _messages_finite(msgs: list[dict[str, Any]]) -> bool:
+    """True when every number of the task messages is finite (JSON cannot hold NaN/inf)."""
+    for m in msgs:
+        nums = [
+            *m["value"],
+            *m["target"],
+            *m["error"],
+            m["error_norm"],
+            m["residual"],
+            m["activation"],
+        ]
+        if m["truncated_residual"] is not None:
+            nums.append(m["truncated_residual"])
+        if not np.all(np.isfinite(nums)):
+            return False
+    return True
 
 
 def _non_finite_task(rows: Mapping[str, TaskRows], q: np.ndarray, dq: np.ndarray) -> str:

@@ -68,6 +68,12 @@ def _expect(raw: dict, key: str, tmp_path: Path) -> CaseError:
         (lambda c: c["schedule"][1].update(profile="wobbly"), "schedule[1].profile"),
         (lambda c: c["schedule"][1].update(when=3), "schedule[1].when"),
         (lambda c: c.update(on_failure="retry"), "on_failure"),
+        (lambda c: c.update(name="../escaped"), "name"),
+        (lambda c: c.update(dt=0.03), "dt"),
+        (lambda c: c["schedule"][1].update(t=10.0), "schedule[1].t"),
+        (lambda c: c["schedule"][1].update(duration=0.0001), "schedule[1].duration"),
+        (lambda c: c["schedule"][1].update(stack=[]), "schedule[1].stack"),
+        (lambda c: c["schedule"].insert(1, {"t": 4.0, "stack": [["ee"]]}), "schedule[2].t"),
     ],
 )
 def test_bad_top_level_input(mutate, key, tmp_path):
@@ -93,3 +99,11 @@ def test_invalid_toml_names_the_file(tmp_path):
 def test_unknown_case_name():
     with pytest.raises(CaseError, match="no_such_case"):
         load_case("no_such_case")
+
+
+def test_two_cases_with_one_name_are_refused():
+    from analyzer.case import check_unique_names
+
+    case = load_case("planar_insertion_idv")
+    with pytest.raises(CaseError, match="name"):
+        check_unique_names([case, case])

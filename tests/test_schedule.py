@@ -28,6 +28,7 @@ def s(*levels: str) -> tuple[tuple[str, ...], ...]:
         (s("a,b"), s("a", "b"), "reorder"),
         (s("a", "b"), s("c", "b", "d"), "compound"),
         (s("a"), s("a"), "none"),
+        (s("a,b", "c"), s("b,a", "c"), "none"),
     ],
 )
 def test_classify_event(old, new, kind):

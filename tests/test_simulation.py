@@ -181,6 +181,12 @@ def test_crash_leaves_a_readable_mcap(failing, tmp_path):
         (lambda r: r.update(controller="magic"), "controller"),
         (lambda r: r["initial"].update(q=[0.0, 0.0]), "initial.q"),
         (lambda r: r.update(controller_options={"dampnig": 0.1}), "controller_options"),
+        (lambda r: r["paper"]["claims"][0].update(quantity="nope"), "paper.claims[0].quantity"),
+        (
+            lambda r: r["paper"]["claims"][1]["args"].update(inner="elbow"),
+            "paper.claims[1].args.inner",
+        ),
+        (lambda r: r["paper"]["claims"][1]["args"].update(depth=3), "paper.claims[1].args"),
     ],
 )
 def test_bad_input_needing_the_model(change, key, tmp_path):

@@ -249,6 +249,8 @@ def read_run(path: Path) -> RunData:
         rec = _indexed(path) or _scan(path)
     except InvalidMagic:
         raise AnalyzerError(f"{path}: expected an MCAP file (bad magic bytes)") from None
+    except (McapError, EOFError, ValueError) as exc:
+        raise AnalyzerError(f"{path}: expected a readable MCAP file ({exc})") from None
     for v in rec.messages.values():
         v.sort(key=lambda m: m[0])  # stable: equal times keep their file order
     by_time = {k: dict(rec.messages[k]) for k in ("state", "tasks", "solver")}
