@@ -142,14 +142,10 @@ def plan_of(controller: Any, inp: StepInput) -> tuple[Any, np.ndarray]:
     Raises:
         AnalyzerError: the controller has no construction for this step.
     """
-    from analyzer.controllers.hqp.transitions import BETA, activation_weight
-
-    compiled = controller._compiled(inp)
+    compiled, weights = controller.plan(inp)
     if isinstance(compiled, Exception):
         raise AnalyzerError(f"hqp: no compiled step for {inp.old} -> {inp.new}: {compiled}")
-    values = {BETA: float(np.clip(inp.beta, 0.0, 1.0))}
-    values.update({activation_weight(t): controller._h(inp, t) for t in inp.activation})
-    return compiled, np.array([values[w] for w in compiled.plan.weights], dtype=float)
+    return compiled, np.array(weights, dtype=float)
 
 
 # --------------------------------------------------------------------------- step function

@@ -194,21 +194,32 @@ class HQPController:
             raise ValueError("step input: the torque level needs mass_matrix and bias")
         return np.asarray(inp.mass_matrix, float), np.asarray(inp.bias, float)
 
+    def plan(self, inp: StepInput) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
+        """The compiled plan this step solves and its weights (in ``plan.weights`` order):
+        β clipped to [0, 1] and the activation h of every partial state-driven task.
+
+        Returns the UnsupportedTransitionError (and no weights) when no construction exists.
+        Used by :meth:`step` and by :mod:`analyzer.step` to build the one-Function step.
+        """
+        compiled = self._compiled(inp)
+        if isinstance(compiled, UnsupportedTransitionError):
+            return compiled, []
+        values = {BETA: float(np.clip(inp.beta, 0.0, 1.0))}
+        values.update({activation_weight(t): self._h(inp, t) for t in inp.activation})
+        return compiled, [values[w] for w in compiled.plan.weights]
+
     def step(self, inp: StepInput) -> StepResult:
         """Solve one step's cascades (see the class docstring)."""
-        compiled = self._compiled(inp)
+        compiled, weights = self.plan(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             nan = np.full(self.nq, np.nan)
             return StepResult(nan, False, f"hqp: unsupported: {compiled}", 0)
-        plan = compiled.plan
-        values = {BETA: float(np.clip(inp.beta, 0.0, 1.0))}
-        values.update({activation_weight(t): self._h(inp, t) for t in inp.activation})
         D, e = self._metric(inp)
         result = compiled.solve(
             {t: inp.tasks[t].A for t in compiled.tasks},
             {t: inp.tasks[t].lower for t in compiled.tasks},
             {t: inp.tasks[t].upper for t in compiled.tasks},
-            [values[w] for w in plan.weights],
+            weights,
             D,
             e,
         )
