@@ -259,11 +259,13 @@ class HQPController:
         output = plan.cascade(plan.output)
         where = {b.task: i for i, level in enumerate(output.levels) for b in level}
         chain = compiled.engine.chains[plan.output]
-        free = np.zeros(self.nq) if D is None else np.linalg.solve(D, -np.asarray(e))
         out, deepest = [], -1
         for level in new:
             deepest = max([deepest, *(where[t] for t in level if t in where)])
-            out.append(free if deepest < 0 else result.node_commands[chain[deepest]].copy())
+            if deepest >= 0:
+                out.append(result.node_commands[chain[deepest]].copy())
+            else:  # no level solved yet: the unconstrained minimiser of the damping
+                out.append(np.zeros(self.nq) if D is None else np.linalg.solve(D, -np.asarray(e)))
         return tuple(out)
 
     def _extras(self, compiled: CompiledPlan, result: PlanResult) -> dict[str, Any]:
