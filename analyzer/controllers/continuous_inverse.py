@@ -13,16 +13,13 @@ from analyzer.controllers.pinv import (
     LevelInverse,
     PinvController,
     PinvOptions,
-    activations,
     cascade,
     failed_result,
     new_level_positions,
     pinv_pair,
     reorder_reason,
-    stack_problem,
     step_result,
     subset_weights,
-    union_stack,
 )
 from analyzer.stack import Stack
 
@@ -124,8 +121,7 @@ class ContinuousInverseController(PinvController):
 
     def step(self, inp: StepInput) -> StepResult:
         """One command: the continuous-inverse cascade over the event's stack."""
-        stack = inp.new if inp.old == inp.new else union_stack(inp.old, inp.new)
-        problem = stack_problem(inp, stack, activations(inp, stack), self.nq, self.name)
+        stack, problem = self.event_problem(inp)
         included = [n for n, value in problem.h.items() if value > 0.0]
         try:
             res = cascade(problem.levels(included), self.nq, self.options, continuous_level_inverse)

@@ -13,14 +13,11 @@ from analyzer.controllers.pinv import (
     PinvController,
     PinvOptions,
     StackProblem,
-    activations,
     cascade,
     failed_result,
     new_level_positions,
     reorder_reason,
-    stack_problem,
     step_result,
-    union_stack,
 )
 from analyzer.stack import Stack, stack_tasks
 
@@ -154,8 +151,7 @@ class IDVController(PinvController):
 
     def step(self, inp: StepInput) -> StepResult:
         """One command from the intermediate desired values of the event's stack."""
-        stack = inp.new if inp.old == inp.new else union_stack(inp.old, inp.new)
-        problem = stack_problem(inp, stack, activations(inp, stack), self.nq, self.name)
+        stack, problem = self.event_problem(inp)
         try:
             sol = idv_solve(problem, self.nq, self.options)
         except np.linalg.LinAlgError as exc:

@@ -545,3 +545,9 @@ class PinvController:
     def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
         """None: every stack change is supported unless a subclass says otherwise."""
         return None
+
+    def event_problem(self, inp: StepInput) -> tuple[Stack, StackProblem]:
+        """The stack of the current event (the union of old and new during an insertion or
+        removal, ``new`` otherwise) and its problem with every task's activation."""
+        stack = inp.new if inp.old == inp.new else union_stack(inp.old, inp.new)
+        return stack, stack_problem(inp, stack, activations(inp, stack), self.nq, self.name)
