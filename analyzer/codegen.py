@@ -501,29 +501,61 @@ def export_c_package(
     functions = _check_functions(functions, f"package {package!r}")
     _check_prefix(package, functions)
     example = _example_argv(_input_segments(functions), example_args)
-    out_dir = Path(out_dir)
+    return _write_package(
+        functions,
+        Path(out_dir),
+        package,
+        description,
+        main_template="main.c",
+        readme_template="README.md",
+        entry_macro="EX_ENTRY",
+        example_args=example,
+    )
+
+
+def _write_package(
+    functions: Sequence[ca.Function],
+    out_dir: Path,
+    package: str,
+    description: str,
+    *,
+    main_template: str,
+    readme_template: str,
+    entry_macro: str,
+    example_args: str,
+    extra_files: Mapping[str, str] | None = None,
+) -> Path:
+    """Generate the C of ``functions`` into ``out_dir`` and write main.c, Makefile, README.
+
+    Shared by the model packages and the controller-step packages; ``extra_files`` are
+    written beside them. Raises like :func:`check_generatable` before writing the rest.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     _code_generator(functions, package, with_header=True).generate(f"{out_dir}{os.sep}")
     source = (out_dir / f"{package}.c").read_text()
     check_generatable(source)
     libraries = solver_libraries(source)
-    table = "\n".join(f"    EX_ENTRY({f.name()})," for f in functions)
+    table = "\n".join(f"    {entry_macro}({f.name()})," for f in functions)
     files = {
+        **(extra_files or {}),
         "main.c": _render(
-            "main.c", PACKAGE=package, DESCRIPTION=_c_comment(description), FUNCTION_TABLE=table
+            main_template,
+            PACKAGE=package,
+            DESCRIPTION=_c_comment(description),
+            FUNCTION_TABLE=table,
         ),
         "Makefile": _render(
             "Makefile",
             PACKAGE=package,
             SOLVER_FLAGS=_makefile_solver_flags(libraries),
-            EXAMPLE_ARGS=example,
+            EXAMPLE_ARGS=example_args,
         ),
         "README.md": _render(
-            "README.md",
+            readme_template,
             PACKAGE=package,
             DESCRIPTION=description,
             CASADI_VERSION=ca.__version__,
-            EXAMPLE_ARGS=example,
+            EXAMPLE_ARGS=example_args,
             SOLVER_NOTE=_readme_solver_note(libraries),
             FUNCTION_DOCS="\n\n".join(_function_doc(f) for f in functions),
             THREAD_NOTE=_readme_thread_note(source),
@@ -877,45 +909,22 @@ def export_step_package(
     check_open_loop(loop, solver)  # before writing anything
     functions = _check_functions([s.function for s in loop.steps], f"package {package!r}")
     _check_prefix(package, functions)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _code_generator(functions, package, with_header=True).generate(f"{out_dir}{os.sep}")
-    source = (out_dir / f"{package}.c").read_text()
-    check_generatable(source)
-    libraries = solver_libraries(source)
     description = (
         f"Controller step of the case {setup.case.name!r} ({setup.case.description}): "
         f"{len(loop.steps)} plan(s), QP solver {solver}, nq = {setup.model.nq}, "
         f"{setup.case.level} level, {len(loop.plan)} control steps of {loop.dt:g} s."
     )
-    table = "\n".join(f"    ST_ENTRY({f.name()})," for f in functions)
-    files = {
-        f"{package}_case.h": _step_case_header(loop, setup, package, solver),
-        "main.c": _render(
-            "step_main.c",
-            PACKAGE=package,
-            DESCRIPTION=_c_comment(description),
-            FUNCTION_TABLE=table,
-        ),
-        "Makefile": _render(
-            "Makefile",
-            PACKAGE=package,
-            SOLVER_FLAGS=_makefile_solver_flags(libraries),
-            EXAMPLE_ARGS="schedule.bin",
-        ),
-        "README.md": _render(
-            "step_README.md",
-            PACKAGE=package,
-            DESCRIPTION=description,
-            CASADI_VERSION=ca.__version__,
-            EXAMPLE_ARGS="schedule.bin",
-            SOLVER_NOTE=_readme_solver_note(libraries),
-            FUNCTION_DOCS="\n\n".join(_function_doc(f) for f in functions),
-            THREAD_NOTE=_readme_thread_note(source),
-        ),
-    }
-    for file_name, text in files.items():
-        (out_dir / file_name).write_text(text)
+    out_dir = _write_package(
+        functions,
+        Path(out_dir),
+        package,
+        description,
+        main_template="step_main.c",
+        readme_template="step_README.md",
+        entry_macro="ST_ENTRY",
+        example_args="schedule.bin",
+        extra_files={f"{package}_case.h": _step_case_header(loop, setup, package, solver)},
+    )
     write_schedule(
         schedule_rows(loop), setup.model.nq, loop.params.shape[1], out_dir / "schedule.bin"
     )
