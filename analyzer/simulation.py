@@ -444,6 +444,7 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
     The MCAP file is finished (indexed) even if the loop raises or is interrupted.
     """
     from analyzer.log import RunLogger, environment_info
+    from analyzer.step import StepRunner
 
     case, model, ctrl = setup.case, setup.model, setup.controller
     nq, dt, steps = model.nq, case.dt, case.steps
@@ -477,6 +478,8 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
             extra_entities=_scene_entities(extra),
             tf_rate_hz=case.tf_rate_hz,
         ) as log,
+        # HQP default: the task model and the plan as ONE Function per step (analyzer.step)
+        StepRunner(setup) if StepRunner.applies(setup) else contextlib.nullcontext() as runner,
     ):
         log.event(0.0, f"start: stack {_fmt(case.schedule[0].stack)}")
         pending = list(setup.schedule.events)
@@ -518,7 +521,7 @@ def simulate(setup: Setup, mcap_path: Path, *, progress: bool = True) -> RunResu
                 res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
             else:
                 try:
-                    res = ctrl.step(inp)
+                    res = ctrl.step(inp) if runner is None else runner(inp, p)
                 except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
                     res = StepResult(command=np.full(nq, np.nan), found=False, status=str(exc))
             step_time = (time.perf_counter_ns() - t0) * 1e-9

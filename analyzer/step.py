@@ -1,11 +1,11 @@
 """One compiled control step per stack shape: task model and HQP cascade in ONE Function.
 
-The run loop (:mod:`analyzer.simulation`) evaluates the case's task Function (SX: q, dq,
-p -> rows, M, h), packs the rows into a :class:`~analyzer.controllers.base.StepInput` and
-calls the controller, whose fused path (:class:`~analyzer.controllers.hqp.cascade.
-CompiledPlan`) evaluates one MX Function of the step's numbers per plan. This module puts
-both into one CasADi Function per plan (a *step shape*: the cascades of a nominal stack,
-or of one transition with its set of QPs):
+The controller's fused path (:class:`~analyzer.controllers.hqp.cascade.CompiledPlan`)
+evaluates one MX Function of the step's numbers (task rows already evaluated and packed in
+Python) per plan. This module puts the case's task model (q, dq, p -> rows, M, h) and that
+plan into one CasADi Function per plan (a *step shape*: the cascades of a nominal stack,
+or of one transition with its set of QPs), which is what a case run calls for the HQP
+controller by default (:class:`StepRunner`, controller option ``mode = "step"``):
 
     step(q, dq, p, weights) -> (u, command, node_u, node_slack, output_slack,
                                 value, target, error, signal)
@@ -23,10 +23,11 @@ What is not inside the Function, and why:
   values: they depend on the schedule and on state-driven activations, which are scalar
   decisions made once per step in Python (or, in the exported C, read from the schedule
   table written by Python);
-* solver statuses: a CasADi ``conic`` call has no status output, and generated C does not
-  return one (``error_on_fail = false``); the Function outputs every QP's solution and
-  slack instead, and Python reads the statuses from the conic instances' statistics as the
-  controller does;
+* solver statuses: a CasADi ``conic`` call has no status output. The exported C keeps
+  ``error_on_fail = false`` and outputs every QP's solution and slack to check; the run
+  (:class:`StepRunner`) sets ``error_on_fail = true``, so a failed QP stops the evaluation
+  with an error, and only then reads the conic statistics to name the QP (reading them
+  every step costs ≈ 5 µs per QP, results/BENCH.md);
 * tasks split by the singular-direction QR (``singular_split``), computed in numpy:
   :class:`StepFunction` refuses cases that use them.
 
@@ -36,7 +37,10 @@ state, from the same compiled task Function and row assembly, for tests and benc
 
 from __future__ import annotations
 
+import io
 import math
+import os
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -44,7 +48,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.controllers.base import StepInput
+from analyzer.controllers.base import StepInput, StepResult
 from analyzer.errors import AnalyzerError
 from analyzer.simulation import CompiledEvaluator, Setup, _build_task_function, _expand, _task_rows
 from analyzer.stack import Stack
@@ -219,12 +223,23 @@ class StepFunction:
         out = task_fn(q, dq, p)
         A, lo, up = out[0], out[1], out[2]
         where = {lay.name: lay.rows for lay in setup.layouts}
+        # the plan's tasks in its row order, each scaled by sqrt(weight) (_task_rows): one
+        # selection node (and one product) per matrix, not one per task (MX nodes cost
+        # ≈ 1 µs each when the Function is interpreted)
+        index = [i for t in compiled.tasks for i in range(A.shape[0])[where[t]]]
+        scale = np.concatenate(
+            [
+                np.full(len(range(A.shape[0])[where[t]]), math.sqrt(setup.tasks[t].weight))
+                for t in compiled.tasks
+            ]
+            or [np.zeros(0)]
+        )
 
         def stacked(x: ca.MX) -> ca.MX:
-            # the plan's tasks in its row order, each scaled by sqrt(weight) (_task_rows)
-            return ca.vertcat(
-                *[math.sqrt(setup.tasks[t].weight) * x[where[t], :] for t in compiled.tasks]
-            )
+            rows = x[index, :]
+            if np.all(scale == 1.0):
+                return rows
+            return rows * ca.repmat(ca.DM(scale), 1, x.shape[1])
 
         A_plan, lo_plan, up_plan = stacked(A), stacked(lo), stacked(up)
         if setup.case.level == "velocity":
@@ -273,6 +288,136 @@ def step_evaluators(
         compiled = compile_functions(functions, "steps", flags=flags or DEFAULT_FLAGS)
         functions = [compiled[f.name()] for f in functions]
     return [CompiledEvaluator(f) for f in functions]
+
+
+# --------------------------------------------------------------------------- run loop
+
+
+class StepRunner:
+    """The controller call of a case run for the HQP controller: ONE Function per step.
+
+    For every plan the run meets (built lazily, then cached per stack shape), a
+    :class:`StepFunction` of the case's compiled task model and the fused plan is evaluated
+    through the buffer API: ``runner(inp, p)`` copies q, dq, the task parameters p and the
+    plan weights in, evaluates, and returns the :class:`~analyzer.controllers.base.
+    StepResult` that ``HQPController.step(inp)`` would return (same plan, same solver; the
+    run loop still evaluates the task model itself for logging and for the state-driven
+    activations that select the plan, so the model is evaluated twice per step).
+
+    Failures: the conics are built with ``error_on_fail = true``; a failed QP stops the
+    evaluation, and only then are the conic statistics read to name it: the first QP in
+    solve order whose statistics report a failure and differ from those read at the
+    previous failure (a QP that did not run keeps its old statistics), else the first one
+    reporting a failure (solvers without timings repeat identical statistics). CasADi prints the
+    failing conic's inputs on stderr: during the evaluation ``sys.stderr`` and file
+    descriptor 2 go to temporary buffers, emptied after each failure (the step's status
+    says what failed) and passed on to stderr by :meth:`close`.
+
+    Args:
+        setup: a prepared HQP case without singular splits (:meth:`applies`).
+    """
+
+    def __init__(self, setup: Setup) -> None:
+        import tempfile
+
+        options = dict(setup.case.controller_options)
+        solver_options = {**dict(options.get("solver_options", {})), "error_on_fail": True}
+        self.controller = hqp_controller(setup, mode="fused", solver_options=solver_options)
+        self.setup = setup
+        self.nq = setup.model.nq
+        self._tasks = setup.task_eval.function
+        self._steps: dict[int, tuple[CompiledEvaluator, dict[str, Any]]] = {}
+        self._reported: dict[tuple[int, int], dict] = {}
+        self._quiet = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close()); native fd 2
+        self._quiet_text = io.StringIO()  # CasADi's messages, written through sys.stderr
+        self._stderr = os.dup(2)
+
+    @staticmethod
+    def applies(setup: Setup) -> bool:
+        """True for an HQP case in mode ``step`` without singular splits."""
+        mode = getattr(setup.controller, "mode", None)
+        return setup.case.controller == "hqp" and mode == "step" and not setup.split
+
+    def __enter__(self) -> StepRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Pass on what the native code printed on stderr outside failures; free the files."""
+        if self._quiet.closed:
+            return
+        self._quiet.seek(0)
+        text = (self._quiet.read().decode(errors="replace") + self._quiet_text.getvalue()).strip()
+        self._quiet.close()
+        os.close(self._stderr)
+        if text:
+            print(text, file=sys.stderr)
+
+    def _entry(self, compiled: Any) -> tuple[CompiledEvaluator, dict[str, Any]]:
+        if id(compiled) not in self._steps:
+            step = StepFunction(self.setup, compiled, f"run_step_{len(self._steps)}", self._tasks)
+            extras = {
+                "solver": self.controller.solver,
+                "mode": "step",
+                "qp_cascades": [n.cascade for n in compiled.nodes],
+                "qp_levels": [n.level for n in compiled.nodes],
+            }
+            self._steps[id(compiled)] = (CompiledEvaluator(step.function), extras)
+        return self._steps[id(compiled)]
+
+    def __call__(self, inp: StepInput, p: np.ndarray) -> StepResult:
+        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p."""
+        compiled, weights = self.controller.plan(inp)
+        if isinstance(compiled, Exception):
+            return StepResult(np.full(self.nq, np.nan), False, f"hqp: unsupported: {compiled}", 0)
+        evaluator, extras = self._entry(compiled)
+        nodes = len(compiled.nodes)
+        stderr, sys.stderr = sys.stderr, self._quiet_text
+        os.dup2(self._quiet.fileno(), 2)
+        try:
+            out = evaluator(inp.q, inp.dq, p, np.asarray(weights, float))
+        except RuntimeError as exc:
+            self._quiet.seek(0)
+            self._quiet.truncate()
+            self._quiet_text.seek(0)
+            self._quiet_text.truncate()
+            return StepResult(np.full(self.nq, np.nan), False, self._failure(compiled, exc), nodes)
+        finally:
+            os.dup2(self._stderr, 2)
+            sys.stderr = stderr
+        u = out[0].copy()
+        if not np.all(np.isfinite(u)):
+            return StepResult(u, False, f"{self.controller.solver}: non-finite command", nodes)
+        level_commands = self.controller.level_commands(
+            compiled, out[2].reshape(nodes, self.nq), inp.new, inp.mass_matrix, inp.bias
+        )
+        return StepResult(u, True, "ok", nodes, level_commands, extras)
+
+    def _failure(self, compiled: Any, exc: RuntimeError) -> str:
+        """Name the QP that stopped the evaluation (class docstring), else the error."""
+        from analyzer.controllers.hqp.controller import qp_failure
+        from analyzer.controllers.hqp.solvers import read_status, stats_memory
+
+        fresh, repeated = None, None
+        for node in compiled.nodes:
+            conic = compiled.conics[node.index]
+            memory = stats_memory(conic)
+            if memory is None:
+                continue
+            stats = conic.stats(memory)
+            key = (id(compiled), node.index)
+            if not stats.get("success", False):
+                message = qp_failure(self.controller.solver, node, read_status(conic, memory))
+                if fresh is None and stats != self._reported.get(key):
+                    fresh = message
+                repeated = repeated or message
+            self._reported[key] = stats
+        if fresh or repeated:
+            return fresh or repeated
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        return f"{self.controller.solver}: {reason}"
 
 
 # --------------------------------------------------------------------------- open loop

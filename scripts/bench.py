@@ -444,7 +444,7 @@ def plan_inputs(compiled: Any, inp: Any, weights: np.ndarray) -> list[np.ndarray
 
 def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
     """Every Python-side path of the bench, by row label (the table's path order)."""
-    from analyzer.step import hqp_controller, plan_of, step_evaluators
+    from analyzer.step import StepRunner, hqp_controller, plan_of, step_evaluators
 
     inputs, setup = bench.inputs, bench.setup
     fused = hqp_controller(setup, solver="qpoases", mode="fused")
@@ -465,10 +465,12 @@ def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
             prepacked[k] = (call, i)
     readers = {key: status_reader(compiled) for key, (compiled, _) in alone.items()}
     flags = ("-O0",) if quick else None
+    runner = StepRunner(setup)  # closed when the process ends (bench only)
     paths: dict[str, Call] = {
-        "qpOASES · controller.step (fused plan, buffer API) — default": lambda k: fused.step(
-            inputs[k]
+        "qpOASES · run step (StepRunner: model + plan as one Function) — default": lambda k: runner(
+            inputs[k], p_of[k]
         ),
+        "qpOASES · controller.step (fused plan, buffer API)": lambda k: fused.step(inputs[k]),
         "qpOASES · its plan Function alone (inputs packed beforehand)": lambda k: prepacked[k][0](
             prepacked[k][1]
         ),
@@ -803,6 +805,7 @@ def find(rows: Sequence[Row], scenario: str, prefix: str) -> Row:
 
 
 GOAL_PATHS = (
+    "qpOASES · run step",
     "qpOASES · controller.step",
     "qpOASES · one step Function",
     "qrqp · one step Function",
@@ -817,15 +820,19 @@ def split_lines(rows: Sequence[Row]) -> list[str]:
     """Where the default path's time goes, from its diagnostic rows (medians, µs)."""
     out = []
     for scenario in ("plain cascade", "swap in progress"):
-        total = find(rows, scenario, "qpOASES · controller.step").stats.median
+        total = find(rows, scenario, "qpOASES · run step").stats.median
+        one = find(rows, scenario, "qpOASES · one step Function").stats.median
         solve = find(rows, scenario, "qpOASES · its plan Function alone").stats.median
+        fused = find(rows, scenario, "qpOASES · controller.step").stats.median
         status = find(rows, scenario, "qpOASES · reading every QP").stats.median
-        rest = total - solve - status
+        rest = total - one
         out.append(
-            f"- {scenario}: controller.step {total:.0f} µs = plan Function (qpOASES solves) "
-            f"{solve:.0f} µs ({100 * solve / total:.0f} %) + reading the QP statuses "
-            f"{status:.0f} µs ({100 * status / total:.0f} %) + Python packing and bookkeeping "
-            f"{rest:.0f} µs ({100 * rest / total:.0f} %)."
+            f"- {scenario}: run step {total:.0f} µs = the one step Function {one:.0f} µs "
+            f"({100 * one / total:.0f} %; its plan Function of qpOASES solves alone "
+            f"{solve:.0f} µs) + Python (plan lookup, copies, result) {rest:.0f} µs "
+            f"({100 * rest / total:.0f} %). The fused controller.step path takes {fused:.0f} "
+            f"µs, of which reading every QP's status {status:.0f} µs, which the run step "
+            "reads only after a failure."
         )
     return out
 
@@ -836,7 +843,7 @@ def goals_section(
     """The goals of issue 6, measured here: met, or missed by how much and why."""
     rows = hqp["torque"]["rows"]
     daqp_c = find(rows, "swap in progress", "daqp · generated C, C loop")
-    default = find(rows, "swap in progress", "qpOASES · controller.step")
+    default = find(rows, "swap in progress", "qpOASES · run step")
     solve = find(rows, "swap in progress", "qpOASES · its plan Function alone")
     model = find(rows, "swap in progress", "task model alone")
     goals = [
@@ -853,7 +860,8 @@ def goals_section(
             default.stats.median,
             60.0,
             "µs",
-            f"the qpOASES solves alone take {solve.stats.median:.0f} µs; see the split above",
+            f"{default.qps} QPs; the qpOASES solves alone take {solve.stats.median:.0f} µs "
+            f"({solve.stats.median / default.qps:.0f} µs per QP); see the split above",
         ),
     ]
     for level, label in (("torque", "ID"), ("velocity", "IK")):
@@ -918,7 +926,8 @@ def render(results: Mapping[str, Any]) -> str:
         "All rows of a scenario see the same inputs: the schedule of the bench case walked "
         f"open-loop at 2 kHz (state held at q0), targets moving, β going 0 → 1 through each "
         f"transition window of {args['window']} steps. The step-Function rows include the task "
-        "model (kinematics, dynamics, task rows) inside the Function; the controller.step and "
+        "model (kinematics, dynamics, task rows) inside the Function, and so does the default "
+        "'run step' row (what `analyzer run` times per step); the controller.step and "
         "reference rows take already-evaluated task rows (add the 'task model alone' row).",
         "",
     ]
@@ -932,8 +941,11 @@ def render(results: Mapping[str, Any]) -> str:
             "",
             "Tasks: T2 EE pose (6 rows), T3 joint 1 (1 row), T1 posture (7 rows, always last). "
             "Plain = T2 < T3 < T1; insertion = T3 inserted between T2 and T1 "
-            "(T2 < T1 → T2 < T3 < T1); swap = T2 < T3 < T1 → T3 < T2 < T1 (levels 1 ↔ 2; Kim's "
-            "count 3n − 2k + 2 = 9 QPs for n = 3, k = 1; the paper's 6 QPs are the 2-task swap). "
+            "(T2 < T1 → T2 < T3 < T1); swap = T2 < T3 < T1 → T3 < T2 < T1 (levels 1 ↔ 2: 7 QPs; "
+            "Kim's count 3n − 2k + 2 = 9 for n = 3, k = 1 solves both references down to T1, "
+            "which the construction uses only through the rows of the swapped equality tasks, "
+            "so they stop after the swapped pair, analyzer/controllers/hqp/cascade.py "
+            "solved_levels; the paper's 6 QPs are the 2-task swap). "
             "T2 and T3 are compatible (7 independent rows on 7 joints): qrqp and DAQP stop on "
             "the linearly dependent fixed rows a conflicting non-final level leaves "
             "(analyzer/controllers/hqp/solvers.py), so the bench keeps every non-final level "
@@ -959,8 +971,8 @@ def render(results: Mapping[str, Any]) -> str:
     paper = results["hqp"]["torque"]["rows"]
     swap_c = find(paper, "swap in progress", "daqp · generated C, C loop")
     plain_c = find(paper, "plain cascade", "daqp · generated C, C loop")
-    swap_d = find(paper, "swap in progress", "qpOASES · controller.step")
-    plain_d = find(paper, "plain cascade", "qpOASES · controller.step")
+    swap_d = find(paper, "swap in progress", "qpOASES · run step")
+    plain_d = find(paper, "plain cascade", "qpOASES · run step")
     lines += [
         "### Beside the paper (Kim 2019, C++ qpOASES, i7 4.2 GHz, 7-DoF torque level)",
         "",
@@ -969,13 +981,13 @@ def render(results: Mapping[str, Any]) -> str:
         "| paper | 370 ± 130 µs | 230 ± 140 µs | 1.6 |",
         f"| ours, generated C (daqp), C loop | {_fmt(swap_c.stats.median)} µs | "
         f"{_fmt(plain_c.stats.median)} µs | {swap_c.stats.median / plain_c.stats.median:.2f} |",
-        f"| ours, default path (qpOASES, controller.step from Python) | "
+        f"| ours, default path (qpOASES, run step from Python, model included) | "
         f"{_fmt(swap_d.stats.median)} µs | {_fmt(plain_d.stats.median)} µs | "
         f"{swap_d.stats.median / plain_d.stats.median:.2f} |",
         "",
         "Medians (the paper gives mean ± std); the paper's transition is a 2-task swap (6 QPs), "
-        "ours a 3-level swap of levels 1 ↔ 2 (9 QPs) with the model evaluation included in the "
-        "C row.",
+        f"ours a 3-level swap of levels 1 ↔ 2 ({swap_d.qps} QPs) with the model evaluation "
+        "included.",
         "",
         "### Where the default path spends its time",
         "",
@@ -983,8 +995,8 @@ def render(results: Mapping[str, Any]) -> str:
         "",
         *split_lines(paper),
         "",
-        "cProfile of controller.step on the swap window (own time; the plan Function's C "
-        "work is counted in `_solve_fused`, which calls it):",
+        "cProfile of the run step on the swap window (own time; the step Function's C "
+        "work is counted in `CompiledEvaluator.__call__`, which calls it):",
         "",
         "```",
         results["hqp"]["torque"]["profile"],
@@ -1039,7 +1051,7 @@ def render(results: Mapping[str, Any]) -> str:
             f"steps/s). Peak RSS {run['maxrss_kib'] / 1024:.0f} MiB.",
             "",
             f"Where the {s['wall_time_s']:.0f} s go (from each case's metrics.json): run loops "
-            f"{loop:.0f} s — controller.step {ctrl:.0f} s (mean step time × steps), logging "
+            f"{loop:.0f} s — controller {ctrl:.0f} s (mean step time × steps), logging "
             f"{log:.0f} s (RunLogger.log_time_s: {100 * log / loop:.0f} % of the loops, "
             f"{1e6 * log / s['steps']:.0f} µs per step), the rest {loop - ctrl - log:.0f} s (task "
             f"evaluation, StepInput packing, integration, schedule) — then {post:.0f} s after "

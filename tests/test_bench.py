@@ -15,7 +15,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ("plain cascade", "insertion in progress", "swap in progress")
 HQP_PATHS = (
-    "qpOASES · controller.step (fused plan, buffer API) — default",
+    "qpOASES · run step (StepRunner: model + plan as one Function) — default",
+    "qpOASES · controller.step (fused plan, buffer API)",
     "daqp · generated C, C loop",
     "qrqp · generated C, C loop",
     "qpOASES · its plan Function alone",
@@ -69,7 +70,8 @@ def test_hqp_tables_have_every_path_and_scenario(quick, title: str) -> None:
             median, p90, p99 = (float(x) for x in match[0][3:6])
             assert 0.0 < median <= p90 <= p99
     qps = {r[0]: int(r[2]) for r in rows if r[1].startswith("daqp · generated C")}
-    assert qps == {"plain cascade": 3, "insertion in progress": 4, "swap in progress": 9}
+    # Kim's swap count 3n - 2k + 2 = 9, less the two reference QPs below the swapped pair
+    assert qps == {"plain cascade": 3, "insertion in progress": 4, "swap in progress": 7}
     ratios = [r for r in rows if r[0] != "plain cascade"]
     assert all(float(r[7]) > 0.0 for r in ratios)
 

@@ -17,7 +17,7 @@ from analyzer.controllers.hqp.transitions import (
     build_plan,
     endpoint_violation,
 )
-from analyzer.stack import Stack
+from analyzer.stack import Stack, stack_tasks
 
 NQ = 4
 EPS = 1e-6  # the controller's default damping
@@ -92,8 +92,9 @@ def plain(tasks, stack, level="velocity", M=None, h=None, activation=None) -> np
     return result.command
 
 
-def solve_plan(plan, tasks, weights, level="velocity", M=None, h=None) -> np.ndarray:
-    """Evaluate a plan at exact weights (e.g. β = 1, which the controller treats as 'done')."""
+def solve_plan(plan, tasks, weights, level="velocity", M=None, h=None, equality=None) -> np.ndarray:
+    """Evaluate a plan at exact weights (e.g. β = 1, which the controller treats as 'done');
+    ``equality`` as in :class:`CompiledPlan` (None: every reference solved in full)."""
     dims = {t: tasks[t].dim for t in plan.tasks}
     compiled = CompiledPlan(
         plan,
@@ -102,6 +103,7 @@ def solve_plan(plan, tasks, weights, level="velocity", M=None, h=None) -> np.nda
         solver="qpoases",
         solver_options={},
         mode="reference",
+        equality=equality,
     )
     result = compiled.solve(
         {t: tasks[t].A for t in plan.tasks},
@@ -212,6 +214,69 @@ def test_swap_counts_match_the_paper(n, k):
     old = _levels(n)
     new = (*old[: k - 1], old[k], old[k - 1], *old[k + 1 :])
     assert _count(old, new) == 3 * n - 2 * k + 2  # Kim 2019 Sec. III-B; 6 for two tasks
+
+
+def _equality_count(old: Stack, new: Stack) -> int:
+    tasks = stack_tasks(old) + stack_tasks(new)
+    plan = build_plan(old, new, in_transition=True)
+    return len(qp_nodes(plan, dict.fromkeys(tasks, True))[0])
+
+
+@pytest.mark.parametrize(("n", "k"), [(n, k) for n in range(2, 6) for k in range(1, n)])
+def test_swap_of_equality_levels_solves_the_references_down_to_the_swapped_pair(n, k):
+    old = _levels(n)
+    new = (*old[: k - 1], old[k], old[k - 1], *old[k + 1 :])
+    kim = 3 * n - 2 * k + 2
+    # the last pair is pinned towards the interpolated references (a damping target): full
+    assert _equality_count(old, new) == (kim if k == n - 1 else n + 4)
+    assert _equality_count(old, new) <= kim
+
+
+@pytest.mark.parametrize(("n", "k"), NK)
+def test_insertion_and_replacement_use_whole_references(n, k):
+    full = _levels(n)
+    without = full[: k - 1] + full[k:]
+    replaced = (*full[: k - 1], ("r",), *full[k:])
+    for old, new in ((without, full), (full, without), (full, replaced)):
+        assert _equality_count(old, new) == _count(old, new)  # the offset task is not in R
+
+
+def _all_equality(seed: int) -> dict[str, TaskRows]:
+    """Three conflicting equality tasks in NQ = 4 DoF (3 + 2 + 2 rows)."""
+    rng = np.random.default_rng(50 + seed)
+    out = {}
+    for name, m in (("a", 3), ("c", 2), ("e", 2)):
+        b = rng.standard_normal(m)
+        out[name] = TaskRows(name, rng.standard_normal((m, NQ)), b, b.copy(), True)
+    return out
+
+
+CUT_CASES = {
+    "swap_equality": ((("a",), ("c",), ("e",)), (("c",), ("a",), ("e",))),
+    "swap_mixed": CASES["swap"],
+    "swap_1_3_of_3": CASES["swap_1_3_of_3"],
+    "cyclic_kim": CASES["cyclic_kim"],
+}
+
+
+@pytest.mark.parametrize("level", ["velocity", "torque"])
+@pytest.mark.parametrize("case", sorted(CUT_CASES))
+def test_cut_references_give_the_command_of_the_full_construction(case, level):
+    old, new = CUT_CASES[case]
+    tasks = {**random_tasks(4), **_all_equality(4)}
+    M, h = dynamics(4) if level == "torque" else (None, None)
+    plan = build_plan(old, new, in_transition=True)
+    equality = {t: tasks[t].equality for t in plan.tasks}
+    cut, full = len(qp_nodes(plan, equality)[0]), len(qp_nodes(plan)[0])
+    if case == "swap_equality":
+        assert (cut, full) == (7, 9)
+    for beta in (0.0, 0.2, 0.5, 0.9, 1.0):
+        w = {BETA: beta}
+        np.testing.assert_allclose(
+            solve_plan(plan, tasks, w, level, M, h, equality),
+            solve_plan(plan, tasks, w, level, M, h),
+            atol=1e-8,
+        )
 
 
 def test_step_reports_the_number_of_conic_solves():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from pathlib import Path
@@ -198,8 +199,12 @@ def test_bad_input_needing_the_model(change, key, tmp_path):
     assert info.value.key == key and str(path) in str(info.value)
 
 
-def test_non_finite_task_rows_never_reach_the_controller(tmp_path):
+@pytest.mark.parametrize("mode", ["step", "fused"])
+def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
     case = short_case("planar_insertion_hqp", duration=0.01)
+    case = dataclasses.replace(
+        case, controller_options={**dict(case.controller_options), "mode": mode}
+    )
     setup = prepare(case)
     evaluate = setup.task_eval
     calls = []
@@ -212,6 +217,7 @@ def test_non_finite_task_rows_never_reach_the_controller(tmp_path):
             out[0][0, 0] = np.nan
         return out
 
+    poisoned.function = evaluate.function  # what the step path composes (unpoisoned)
     setup.task_eval = poisoned
     res = simulate(setup, tmp_path / "run.mcap", progress=False)
     solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]

@@ -7,6 +7,8 @@ from Python), and the generated C compared with the interpreted CasADi Function.
 
 from __future__ import annotations
 
+import dataclasses
+import re
 import subprocess
 import tomllib
 from pathlib import Path
@@ -17,9 +19,11 @@ import pytest
 from analyzer import codegen
 from analyzer.case import list_cases, load_case, parse_case
 from analyzer.errors import AnalyzerError, CaseError, SolverError
+from analyzer.log import read_run
 from analyzer.simulation import prepare, simulate
 from analyzer.step import (
     StepFunction,
+    StepRunner,
     evaluate_open_loop,
     hqp_controller,
     open_loop,
@@ -114,6 +118,52 @@ def test_compiled_step_equals_the_reference_path(name: str) -> None:
     np.testing.assert_allclose(commands, reference, rtol=0.0, atol=1e-9 * scale)
     if setup.case.transition == "hqp" and len(setup.schedule.events):
         assert max(s.layout.nodes for s in loop.steps) > min(s.layout.nodes for s in loop.steps)
+
+
+def with_options(case, **options):
+    """``case`` with its ``[controller_options]`` updated by ``options``."""
+    return dataclasses.replace(
+        case, controller_options={**dict(case.controller_options), **options}
+    )
+
+
+@pytest.mark.parametrize("name", PAPER_HQP_CASES)
+def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_path: Path) -> None:
+    """A closed-loop run through StepRunner (default) == one through per-QP Python calls."""
+    case = compressed_case(name, 0.2)
+    setup = prepare(case)
+    if setup.split:
+        pytest.skip("singular split (numpy QR): the run keeps the controller's fused path")
+    assert StepRunner.applies(setup)  # the default of every other HQP case
+    runs = {}
+    for mode in ("step", "reference"):
+        path = tmp_path / f"{mode}.mcap"
+        result = simulate(prepare(with_options(case, mode=mode)), path, progress=False)
+        assert result.failed_steps == 0
+        runs[mode] = read_run(path)
+    step, reference = runs["step"], runs["reference"]
+    assert set(step.status) == {"ok"}
+    np.testing.assert_array_equal(step.qp_count, reference.qp_count)
+    scale = max(1.0, float(np.abs(reference.command).max()))
+    np.testing.assert_allclose(step.command, reference.command, rtol=0.0, atol=1e-9 * scale)
+
+
+def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
+    tmp_path: Path, capfd: pytest.CaptureFixture
+) -> None:
+    case = with_options(
+        compressed_case("joint_limit_hqp", 0.05), solver="qrqp", solver_options={"max_iter": 0}
+    )
+    setup = prepare(case)
+    assert StepRunner.applies(setup)
+    capfd.readouterr()
+    result = simulate(setup, tmp_path / "run.mcap", progress=False)
+    captured = capfd.readouterr()
+    run = read_run(tmp_path / "run.mcap")
+    assert result.failed_steps == case.steps + 1 == int(np.sum(~run.found))
+    for status in set(run.status):
+        assert re.fullmatch(r"qrqp: .+ at level \d+ \(cascade '\w+'\)", status), status
+    assert "Input 0" not in captured.err + captured.out  # CasADi's dump of the failing QP
 
 
 def test_step_outputs_the_task_values_and_every_qp() -> None:

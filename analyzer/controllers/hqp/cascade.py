@@ -93,20 +93,76 @@ class QPNode:
     parent: int | None
 
 
-def qp_nodes(plan: Plan) -> tuple[tuple[QPNode, ...], dict[str, tuple[int, ...]]]:
-    """The plan's unique QPs in solve order, and each cascade's node per level.
+def solved_levels(plan: Plan, equality: Mapping[str, bool] | None = None) -> dict[str, int]:
+    """How many levels of each cascade the plan must solve (all of them without ``equality``).
+
+    A reference cascade R enters the others only through its solution u*_R: in the row
+    offsets ``A_X u*_R`` of the blocks that reference it, and in damping targets
+    ``D u*_R + e``. When X is an equality task that sits in R at level ℓ, ``A_X u*_R`` is
+    already fixed by R's levels up to ℓ: level ℓ's least slack w_X is unique, and every
+    lower level of R keeps the pinned row ``A_X u = A_X u_ℓ`` among its fixed constraints
+    (:meth:`CascadeEngine._fixed`), so ``A_X u*_R = A_X u_ℓ`` to solver precision for any
+    u_ℓ the pure level ℓ returns. R is then solved only down to the deepest such level (its
+    last solved level stays pure, undamped); a target, an inequality task or a task R does
+    not hold needs all of R. This drops only QPs whose results are not used, so the command
+    is the same (tests/test_hqp_cascade.py compares both). Paper decision: Kim 2019 counts
+    full references (3n − 2k + 2 QPs for a swap of levels k, k + 1 of n); its eq. (17) uses
+    them only through such offsets, so with equality tasks we solve fewer (:func:`qp_nodes`).
+
+    Args:
+        plan: the plan.
+        equality: True for every equality task of the plan (``TaskRows.equality``); None
+            solves every level of every cascade (the paper's construction and count).
+
+    Returns:
+        Number of levels to solve, by cascade name (0: the cascade is not used).
+    """
+    full = {c.name: len(c.levels) for c in plan.cascades}
+    if equality is None:
+        return full
+    need = dict.fromkeys(full, 0)
+    need[plan.output] = full[plan.output]
+
+    def depth(reference: str, task: str) -> int:
+        if equality.get(task, False):
+            for i, level in enumerate(plan.cascade(reference).levels):
+                if any(b.task == task for b in level):
+                    return i + 1
+        return full[reference]
+
+    for cascade in reversed(plan.cascades):  # users come after their references
+        solved = need[cascade.name]
+        for level in cascade.levels[:solved]:
+            for block in level:
+                for _, reference in block.offsets:
+                    need[reference] = max(need[reference], depth(reference, block.task))
+        if solved == full[cascade.name]:
+            for _, reference in cascade.target:
+                need[reference] = full[reference]
+    return need
+
+
+def qp_nodes(
+    plan: Plan, equality: Mapping[str, bool] | None = None
+) -> tuple[tuple[QPNode, ...], dict[str, tuple[int, ...]]]:
+    """The plan's unique QPs in solve order, and each cascade's node per solved level.
 
     Two cascades share a QP exactly when their levels agree up to it and it is not the last
     level of one of them (last levels are damped), so the common prefix of the old stack,
     the new stack and the transition cascade is solved once (Kim 2019 Sec. III-A counts).
+    With ``equality`` the references are cut after the last level whose result is used
+    (:func:`solved_levels`): a swap of levels k, k + 1 of n equality levels then costs
+    (k − 1) + 2·2 + (n − k + 1) = n + 4 QPs (Kim: 3n − 2k + 2; equal for n = 2, 7 vs 9
+    for k = 1 of n = 3).
     """
+    depths = solved_levels(plan, equality)
     nodes: list[QPNode] = []
     by_key: dict[tuple, int] = {}
     chains: dict[str, tuple[int, ...]] = {}
     for cascade in plan.cascades:
         chain: list[int] = []
         n = len(cascade.levels)
-        for k in range(n):
+        for k in range(depths[cascade.name]):
             final = k == n - 1
             key = (final, cascade.levels[: k + 1], cascade.target if final else ())
             if key not in by_key:
@@ -175,11 +231,17 @@ class _Rows:
 class CascadeEngine:
     """The level QPs of one plan, assembled from task rows (numbers or CasADi symbols)."""
 
-    def __init__(self, plan: Plan, settings: Settings) -> None:
-        """Index the plan's QPs (no CasADi objects are built here)."""
+    def __init__(
+        self, plan: Plan, settings: Settings, equality: Mapping[str, bool] | None = None
+    ) -> None:
+        """Index the plan's QPs (no CasADi objects are built here).
+
+        ``equality`` marks the equality tasks, whose references can be cut short
+        (:func:`solved_levels`); None solves every level of every cascade.
+        """
         self.plan = plan
         self.settings = settings
-        self.nodes, self.chains = qp_nodes(plan)
+        self.nodes, self.chains = qp_nodes(plan, equality)
         self._task_weights = dict(settings.task_weights)
 
     def run(
@@ -360,6 +422,8 @@ class CompiledPlan:
         solver: key of :data:`~analyzer.controllers.hqp.solvers.SOLVERS`.
         solver_options: the user's options, merged into the registry's.
         mode: ``"fused"`` or ``"reference"``.
+        equality: True for the equality tasks (:func:`solved_levels`); None solves the
+            references in full.
     """
 
     def __init__(
@@ -371,8 +435,9 @@ class CompiledPlan:
         solver: str,
         solver_options: Mapping[str, Any],
         mode: str,
+        equality: Mapping[str, bool] | None = None,
     ) -> None:
-        self.engine = CascadeEngine(plan, settings)
+        self.engine = CascadeEngine(plan, settings, equality)
         self.plan = plan
         self.settings = settings
         self.solver = solver

@@ -8,9 +8,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
-from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, Settings
+from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, QPNode, Settings
 from analyzer.controllers.hqp.plan import Plan
-from analyzer.controllers.hqp.solvers import SOLVERS, solver_spec
+from analyzer.controllers.hqp.solvers import SOLVERS, QPStatus, solver_spec
 from analyzer.controllers.hqp.transitions import (
     BETA,
     UnsupportedTransitionError,
@@ -20,10 +20,21 @@ from analyzer.controllers.hqp.transitions import (
 )
 from analyzer.stack import Stack, stack_tasks
 
-MODES = frozenset({"fused", "reference"})
+MODES = frozenset({"step", "fused", "reference"})
 OPTIONS = frozenset(
     {"solver", "regularization", "proximal", "solver_options", "mode", "fused", "task_weights"}
 )
+
+
+def qp_failure(solver: str, node: QPNode, status: QPStatus) -> str:
+    """The step status of a failed QP: ``"<plugin>: <status> at level k (cascade 'name')"``."""
+    return f"{solver}: {status.status} at level {node.level} (cascade {node.cascade!r})"
+
+
+def _unit(x: float) -> float:
+    """``x`` clipped to [0, 1] (NaN stays NaN); np.clip costs ≈ 5 µs on a scalar."""
+    x = float(x)
+    return 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
 
 
 def _restrict(stack: Stack, present: set[str]) -> Stack:
@@ -65,8 +76,13 @@ class HQPController:
             level's slack by O(δ‖u‖) and the transition endpoints by as much.
         solver_options: dict merged into the plugin's options (nested tables merged too),
             e.g. ``{"max_iter": 50}`` for qrqp or ``{"osqp": {"max_iter": 100}}``.
-        mode: ``"fused"`` (default: one MX Function per plan, called through its buffer)
-            or ``"reference"`` (each level QP called from Python); same mathematics.
+        mode: ``"step"`` (default), ``"fused"`` or ``"reference"``; same mathematics.
+            ``fused``: one MX Function per plan of the step's numbers, called through its
+            buffer, every QP's status read each step. ``step``: :meth:`step` works as
+            ``fused``; a case run (:mod:`analyzer.simulation`) instead evaluates the task
+            model and the plan as ONE Function per plan (:class:`analyzer.step.
+            StepRunner`, statuses read only when a QP fails). ``reference``: each level
+            QP called from Python, the readable path the others are tested against.
         fused: bool alias of ``mode`` (``fused = false`` is ``mode = "reference"``).
         task_weights: {task: weight > 0}, weight of a task's slack inside its level.
 
@@ -115,6 +131,8 @@ class HQPController:
             sorted((str(k), _positive(f"task_weights.{k}", v)) for k, v in weights.items())
         )
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
+        self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
+        self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}
 
     @staticmethod
     def _mode(mode: Any, fused: Any) -> str:
@@ -125,7 +143,7 @@ class HQPController:
             raise ValueError(f"option 'mode': expected one of {sorted(MODES)}, got {mode!r}")
         if mode is not None and alias is not None and mode != alias:
             raise ValueError(f"options 'mode' = {mode!r} and 'fused' = {fused!r} disagree")
-        return mode or alias or "fused"
+        return mode or alias or "step"
 
     @classmethod
     def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
@@ -154,16 +172,40 @@ class HQPController:
 
     @staticmethod
     def _h(inp: StepInput, task: str) -> float:
-        return float(np.clip(inp.activation_of(task), 0.0, 1.0))
+        return _unit(inp.activation_of(task))
 
     def _compiled(self, inp: StepInput) -> CompiledPlan | UnsupportedTransitionError:
+        """The plan of ``inp``, looked up first by what :meth:`_structure` depends on.
+
+        The stacks, whether β < 1 and each activation's class (absent, partial, full)
+        determine the structure; the task shapes are checked against the plan found, so a
+        step with other row counts or kinds takes the full lookup.
+        """
+        classes = tuple(
+            (t, 0 if not h > 0.0 else 1 if h < 1.0 else 2)
+            for t, h in ((t, _unit(v)) for t, v in inp.activation.items())
+        )
+        fast = (inp.old, inp.new, inp.beta < 1.0, classes)
+        hit = self._fast.get(fast)
+        if hit is not None:
+            compiled, shape = hit
+            rows = inp.tasks
+            if all(t in rows and rows[t].dim == d and rows[t].equality == e for t, d, e in shape):
+                return compiled
+        compiled, shape = self._lookup(inp)
+        self._fast[fast] = (compiled, shape)
+        return compiled
+
+    def _lookup(
+        self, inp: StepInput
+    ) -> tuple[CompiledPlan | UnsupportedTransitionError, tuple[tuple[str, int, bool], ...]]:
         old, new, in_transition, partial, state_full = self._structure(inp)
         tasks = set(stack_tasks(old)) | set(stack_tasks(new))
         missing = sorted(tasks - set(inp.tasks))
         if missing:
             raise ValueError(f"step input: task {missing[0]!r} of the stack has no rows")
-        dims = tuple(sorted((t, inp.tasks[t].dim) for t in tasks))
-        key = (old, new, in_transition, partial, state_full, dims)
+        shape = tuple(sorted((t, inp.tasks[t].dim, bool(inp.tasks[t].equality)) for t in tasks))
+        key = (old, new, in_transition, partial, state_full, shape)
         if key not in self._plans:
             try:
                 plan = build_plan(
@@ -174,13 +216,14 @@ class HQPController:
             else:
                 self._plans[key] = CompiledPlan(
                     plan,
-                    dict(dims),
+                    {t: dim for t, dim, _ in shape},
                     self._settings(),
                     solver=self.solver,
                     solver_options=self.solver_options,
-                    mode=self.mode,
+                    mode="reference" if self.mode == "reference" else "fused",
+                    equality={t: equality for t, _, equality in shape},
                 )
-        return self._plans[key]
+        return self._plans[key], shape
 
     def _settings(self) -> Settings:
         return Settings(
@@ -204,7 +247,7 @@ class HQPController:
         compiled = self._compiled(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             return compiled, []
-        values = {BETA: float(np.clip(inp.beta, 0.0, 1.0))}
+        values = {BETA: _unit(inp.beta)}
         values.update({activation_weight(t): self._h(inp, t) for t in inp.activation})
         return compiled, [values[w] for w in compiled.plan.weights]
 
@@ -229,7 +272,7 @@ class HQPController:
             found=found,
             status=status,
             qp_count=len(compiled.nodes),
-            level_commands=self._level_commands(compiled, result, inp.new, D, e),
+            level_commands=self.level_commands(compiled, result.node_commands, inp.new, D, e),
             extras=self._extras(compiled, result),
         )
 
@@ -238,34 +281,47 @@ class HQPController:
             return False, f"{self.solver}: {result.error}"
         for node, status in zip(compiled.nodes, result.statuses, strict=True):
             if not status.success:
-                return False, (
-                    f"{self.solver}: {status.status} at level {node.level} "
-                    f"(cascade {node.cascade!r})"
-                )
+                return False, qp_failure(self.solver, node, status)
         if not np.all(np.isfinite(result.command)):
             return False, f"{self.solver}: non-finite command"
         return True, "ok"
 
-    def _level_commands(
+    def level_commands(
         self,
         compiled: CompiledPlan,
-        result: PlanResult,
+        node_commands: np.ndarray,
         new: Stack,
         D: np.ndarray | None,
         e: np.ndarray | None,
     ) -> tuple[np.ndarray, ...]:
-        """Command after each level of the nominal ``new`` stack (output cascade's QPs)."""
-        plan: Plan = compiled.plan
-        output = plan.cascade(plan.output)
-        where = {b.task: i for i, level in enumerate(output.levels) for b in level}
-        chain = compiled.engine.chains[plan.output]
-        out, deepest = [], -1
-        for level in new:
-            deepest = max([deepest, *(where[t] for t in level if t in where)])
-            if deepest >= 0:
-                out.append(result.node_commands[chain[deepest]].copy())
-            else:  # no level solved yet: the unconstrained minimiser of the damping
-                out.append(np.zeros(self.nq) if D is None else np.linalg.solve(D, -np.asarray(e)))
+        """Command after each level of the nominal ``new`` stack (output cascade's QPs).
+
+        Args:
+            compiled: the plan solved.
+            node_commands: (n_nodes, nq) solution of every QP, in solve order.
+            new: the nominal new stack of the step.
+            D, e: mass matrix and bias at the torque level (None elsewhere).
+        """
+        key = (id(compiled), new)
+        if key not in self._level_nodes:
+            plan: Plan = compiled.plan
+            output = plan.cascade(plan.output)
+            where = {b.task: i for i, level in enumerate(output.levels) for b in level}
+            chain = compiled.engine.chains[plan.output]
+            nodes, deepest = [], -1
+            for level in new:
+                deepest = max([deepest, *(where[t] for t in level if t in where)])
+                nodes.append(chain[deepest] if deepest >= 0 else None)
+            self._level_nodes[key] = tuple(nodes)
+        free = None  # no level solved yet: the unconstrained minimiser of the damping
+        out = []
+        for node in self._level_nodes[key]:
+            if node is not None:
+                out.append(node_commands[node].copy())
+            else:
+                if free is None:
+                    free = np.zeros(self.nq) if D is None else np.linalg.solve(D, -np.asarray(e))
+                out.append(free.copy())
         return tuple(out)
 
     def _extras(self, compiled: CompiledPlan, result: PlanResult) -> dict[str, Any]:
@@ -281,4 +337,4 @@ class HQPController:
         }
 
 
-__all__ = ["SOLVERS", "HQPController"]
+__all__ = ["SOLVERS", "HQPController", "qp_failure"]
