@@ -184,6 +184,8 @@ class Settings:
         regularization: ε > 0, damping weight of every cascade's last level.
         proximal: δ >= 0, proximal weight of the pure levels.
         task_weights: (task, weight) pairs; the slack of a task's rows is weighted by it.
+        eliminate_equality_slacks: solve equality rows as a least-squares objective instead
+            of slack variables (:meth:`CascadeEngine._qp`; per plugin, :mod:`.solvers`).
     """
 
     nq: int
@@ -191,6 +193,7 @@ class Settings:
     regularization: float
     proximal: float
     task_weights: tuple[tuple[str, float], ...] = ()
+    eliminate_equality_slacks: bool = False
 
 
 def slack(Au: Any, lower: Any, upper: Any) -> Any:
@@ -220,12 +223,14 @@ SolveQP = Callable[[QPNode, Mapping[str, Any]], Any]
 
 @dataclass(frozen=True)
 class _Rows:
-    """Stacked rows of one level: matrix, effective bounds and per-row slack weights."""
+    """Stacked rows of one level: matrix, effective bounds, per-row slack weights, and which
+    rows are equality rows (lower == upper by construction)."""
 
     A: Any
     lower: Any
     upper: Any
     omega: Any
+    equality: tuple[bool, ...] = ()
 
 
 class CascadeEngine:
@@ -242,6 +247,7 @@ class CascadeEngine:
         self.plan = plan
         self.settings = settings
         self.nodes, self.chains = qp_nodes(plan, equality)
+        self._equality = dict(equality or {}) if settings.eliminate_equality_slacks else {}
         self._task_weights = dict(settings.task_weights)
 
     def run(
@@ -286,11 +292,17 @@ class CascadeEngine:
             omega = [
                 ca.DM.ones(A[b.task].shape[0]) * self._task_weights.get(b.task, 1.0) for b in level
             ]
+            equality = tuple(
+                flag
+                for b in level
+                for flag in [self._equality.get(b.task, False)] * A[b.task].shape[0]
+            )
             return _Rows(
                 ca.vertcat(*[A[b.task] for b in level]),
                 ca.vertcat(*[p[0] for p in pairs]),
                 ca.vertcat(*[p[1] for p in pairs]),
                 ca.vertcat(*omega),
+                equality,
             )
 
         for cascade in self.plan.cascades:
@@ -366,24 +378,50 @@ class CascadeEngine:
     def _qp(self, fixed: Sequence[_Rows], current: _Rows, hessian: Any, centre: Any) -> dict:
         """The conic data {h, g, a, lba, uba} of one node in x = [u − c; w].
 
-        Solving in the shifted variable (exact) keeps the damping free of a linear term:
-        measured, qpOASES resolved a prox optimum set by a gradient of size ε only to ~1e-6.
+        Solving in the shifted variable v = u − c (exact) keeps the damping free of a
+        linear term: measured, qpOASES resolved a prox optimum set by a gradient of size ε
+        only to ~1e-6. With ``Settings.eliminate_equality_slacks`` the slack of an equality
+        row (lower = upper = b) is eliminated, ``w = r − A v`` with r = b − A c: its
+        ``‖w‖²_Ω`` enters the objective as ``vᵀ AᵀΩA v − 2 rᵀΩA v`` and the row leaves the
+        constraints, so x = [v; w_I] holds only the inequality rows' slacks. Same problem,
+        fewer variables and rows, but the explicit AᵀΩA squares the rows' conditioning
+        (see :mod:`.solvers` for which plugin uses it and what it costs in accuracy).
         """
         nq = self.settings.nq
-        m = current.A.shape[0]
-        levels = [*fixed, current]
+        eq = [i for i, flag in enumerate(current.equality) if flag]
+        ineq = [i for i in range(current.A.shape[0]) if i not in set(eq)]
+        m = len(ineq)
         A_f = ca.vertcat(ca.DM(0, nq), *[f.A for f in fixed])
         mf = A_f.shape[0]
-        shifts = [ca.mtimes(r.A, centre) for r in levels]
+        shifts = [ca.mtimes(r.A, centre) for r in fixed]
+        if not eq:
+            A_i, lower_i, upper_i, omega_i = current.A, current.lower, current.upper, current.omega
+        elif ineq:
+            A_i, lower_i = current.A[ineq, :], current.lower[ineq]
+            upper_i, omega_i = current.upper[ineq], current.omega[ineq]
+        else:  # an empty index list would give 1 x 0 vectors
+            A_i, lower_i, upper_i, omega_i = ca.DM(0, nq), ca.DM(0, 1), ca.DM(0, 1), ca.DM(0, 1)
+        shift_i = ca.mtimes(A_i, centre)
+        hessian_u, gradient_u = hessian, ca.DM.zeros(nq)
+        if eq:
+            A_e = current.A[eq, :]
+            residual = current.lower[eq] - ca.mtimes(A_e, centre)
+            weighted = A_e * ca.repmat(2.0 * current.omega[eq], 1, nq)  # 2 Ω A_e
+            hessian_u = hessian_u + ca.mtimes(A_e.T, weighted)
+            gradient_u = -ca.mtimes(weighted.T, residual)
         return {
-            "h": ca.diagcat(hessian, ca.diag(2.0 * current.omega)),
-            "g": ca.DM.zeros(nq + m),
-            "a": ca.vertcat(ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(current.A, ca.DM.eye(m))),
+            "h": ca.diagcat(hessian_u, ca.diag(2.0 * omega_i)),
+            "g": ca.vertcat(gradient_u, ca.DM.zeros(m)),
+            "a": ca.vertcat(ca.horzcat(A_f, ca.DM(mf, m)), ca.horzcat(A_i, ca.DM.eye(m))),
             "lba": ca.vertcat(
-                ca.DM(0, 1), *[r.lower - c for r, c in zip(levels, shifts, strict=True)]
+                ca.DM(0, 1),
+                *[r.lower - c for r, c in zip(fixed, shifts, strict=True)],
+                lower_i - shift_i,
             ),
             "uba": ca.vertcat(
-                ca.DM(0, 1), *[r.upper - c for r, c in zip(levels, shifts, strict=True)]
+                ca.DM(0, 1),
+                *[r.upper - c for r, c in zip(fixed, shifts, strict=True)],
+                upper_i - shift_i,
             ),
         }
 

@@ -227,7 +227,12 @@ class HQPController:
 
     def _settings(self) -> Settings:
         return Settings(
-            self.nq, self.level == "torque", self.regularization, self.proximal, self.task_weights
+            self.nq,
+            self.level == "torque",
+            self.regularization,
+            self.proximal,
+            self.task_weights,
+            solver_spec(self.solver).eliminate_equality_slacks,
         )
 
     def _metric(self, inp: StepInput) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -29,6 +29,14 @@ tests/test_hqp_solvers.py), which the registry's options encode:
   reports ``found=False`` with that status. qpOASES (the default) solves these cascades.
 * Only qrqp and DAQP generate compilable C code (``codegen`` below); DAQP's needs the
   wheel's libdaqp at link time.
+* Equality rows as a least-squares objective instead of slack variables
+  (``eliminate_equality_slacks``, :meth:`.cascade.CascadeEngine._qp`): DAQP only. For DAQP
+  it halves the variables and rows of most QPs: the 7-DoF ID swap in generated C went
+  from 21 to 11 µs (7 QPs, scripts/bench.py), and its commands moved closer to qpOASES's
+  (1e-5 → 1e-9 on the bench windows). qpOASES with it missed the transition endpoints by
+  up to 1.4e-5 (the explicit AᵀA squares the conditioning and the damped last level
+  amplifies the error by 1/ε), and qrqp returned "success" 0.4 away from the scipy cascade
+  (tests/test_hqp_solvers.py), so both keep the slack form.
 """
 
 from __future__ import annotations
@@ -49,12 +57,15 @@ class SolverSpec:
         options: base options (merged with the user's ``solver_options``).
         proximal: default proximal weight δ of the pure levels (0: semidefinite is fine).
         codegen: True if ``Function.generate`` produces compilable C with this plugin.
+        eliminate_equality_slacks: equality rows as a least-squares objective, not slack
+            variables (``Settings.eliminate_equality_slacks``).
     """
 
     plugin: str
     options: Mapping[str, Any] = field(default_factory=dict)
     proximal: float = 0.0
     codegen: bool = False
+    eliminate_equality_slacks: bool = False
 
 
 SOLVERS: dict[str, SolverSpec] = {
@@ -100,6 +111,7 @@ SOLVERS: dict[str, SolverSpec] = {
         {"daqp": {"primal_tol": 1e-12, "dual_tol": 1e-12}, "error_on_fail": False},
         proximal=1e-12,
         codegen=True,
+        eliminate_equality_slacks=True,
     ),
     "proxqp": SolverSpec(
         "proxqp",
