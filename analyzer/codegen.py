@@ -906,7 +906,7 @@ def export_step_package(
         raise SolverError(solver, f"cannot be code-generated; expected one of {list(STEP_SOLVERS)}")
     package = _check_identifier(package or c_tag(setup.case.name), "package")
     loop = open_loop(setup, solver=solver, steps=steps)
-    check_open_loop(loop, solver)  # before writing anything
+    check_open_loop(setup, loop, solver)  # before writing anything
     functions = _check_functions([s.function for s in loop.steps], f"package {package!r}")
     _check_prefix(package, functions)
     description = (

@@ -545,31 +545,28 @@ def evaluate_open_loop(
     return out
 
 
-def check_open_loop(loop: OpenLoop, solver: str) -> None:
-    """Evaluate every plan of ``loop`` at its first, middle and last step (interpreted).
+def check_open_loop(setup: Setup, loop: OpenLoop, solver: str) -> None:
+    """Solve every plan of ``loop`` at its first, middle and last step, reading every QP's
+    status (the controller's fused path on the same held state, targets and weights).
+
+    The exported C keeps ``error_on_fail = false`` and cannot tell a failed QP from a
+    solved one, so the check runs before anything is written.
 
     Raises:
-        SolverError: a plan raises or gives a non-finite command there (qrqp and DAQP stop
-            on the linearly dependent fixed rows of a conflicting non-final level, see
-            :mod:`analyzer.controllers.hqp.solvers`), naming the plan and the step.
+        SolverError: a QP of a plan fails there or the command is not finite (qrqp and
+            DAQP stop on the linearly dependent fixed rows of a conflicting non-final
+            level, see :mod:`analyzer.controllers.hqp.solvers`), naming the plan, the step
+            and the QP.
     """
     from analyzer.errors import SolverError
 
-    for i, (step, label) in enumerate(zip(loop.steps, loop.labels, strict=True)):
+    controller = hqp_controller(setup, solver=solver, mode="fused")
+    for i, label in enumerate(loop.labels):
         where = np.flatnonzero(loop.plan == i)
-        evaluator = step_evaluator(step)
         for k in sorted({int(where[0]), int(where[where.size // 2]), int(where[-1])}):
-            try:
-                command = evaluator(loop.q, loop.dq, loop.params[k], loop.weights[k])[1]
-            except RuntimeError as exc:
-                reason = str(exc).strip().splitlines()[-1]
-                raise SolverError(
-                    solver, f"plan {i} ({label}) fails at step {k}: {reason}"
-                ) from None
-            if not np.all(np.isfinite(command)):
-                raise SolverError(
-                    solver, f"plan {i} ({label}) gives a non-finite command at step {k}"
-                )
+            result = controller.step(step_input(setup, k * loop.dt, loop.q, loop.dq))
+            if not result.found:
+                raise SolverError(solver, f"plan {i} ({label}) fails at step {k}: {result.status}")
 
 
 def reference_commands(setup: Setup, *, solver: str, times: Sequence[float]) -> np.ndarray:

@@ -444,7 +444,7 @@ def plan_inputs(compiled: Any, inp: Any, weights: np.ndarray) -> list[np.ndarray
 
 def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
     """Every Python-side path of the bench, by row label (the table's path order)."""
-    from analyzer.step import StepRunner, hqp_controller, plan_of, step_evaluators
+    from analyzer.step import StepFunction, StepRunner, hqp_controller, plan_of, step_evaluators
 
     inputs, setup = bench.inputs, bench.setup
     fused = hqp_controller(setup, solver="qpoases", mode="fused")
@@ -466,6 +466,12 @@ def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
     readers = {key: status_reader(compiled) for key, (compiled, _) in alone.items()}
     flags = ("-O0",) if quick else None
     runner = StepRunner(setup)  # closed when the process ends (bench only)
+    # the run step's Function alone: the loop's plans with the compiled task model inside
+    # (the loop's own step Functions hold the SX model, for C export)
+    compiled_model_steps = [
+        StepFunction(setup, s.compiled, f"bench_step_{i}", setup.task_eval.function)
+        for i, s in enumerate(bench.loops["qpoases"].steps)
+    ]
     paths: dict[str, Call] = {
         "qpOASES · run step (StepRunner: model + plan as one Function) — default": lambda k: runner(
             inputs[k], p_of[k]
@@ -477,8 +483,8 @@ def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
         "qpOASES · reading every QP's status (Function.stats, as the controller does)": (
             lambda k: readers[id(plans[k][0])]()
         ),
-        "qpOASES · one step Function (model + QPs), buffer API": step_call(
-            bench.loops["qpoases"], step_evaluators(bench.loops["qpoases"].steps)
+        "qpOASES · one step Function (compiled model + QPs), buffer API": step_call(
+            bench.loops["qpoases"], step_evaluators(compiled_model_steps)
         ),
     }
     for solver in ("qrqp", "daqp"):
@@ -570,7 +576,30 @@ def hqp_table(bench: HQPBench, *, rounds: int, warmup: int, quick: bool) -> dict
     default = names[0]
     swap = bench.windows["swap in progress"]
     profile = profile_top(paths[default], swap[: max(50, len(swap) // 10)])
-    return {"rows": with_ratios(rows, "plain cascade"), "profile": profile}
+    return {
+        "rows": with_ratios(rows, "plain cascade"),
+        "profile": profile,
+        "qpoases_solver_us": qpoases_solver_time(bench),
+    }
+
+
+def qpoases_solver_time(bench: HQPBench) -> dict[str, float]:
+    """Median over each window of qpOASES's own time per step (the conics' statistics
+    ``t_wall_solver`` summed over the plan's QPs), in µs, on the fused controller path."""
+    from analyzer.controllers.hqp.solvers import stats_memory
+    from analyzer.step import hqp_controller, plan_of
+
+    controller = hqp_controller(bench.setup, solver="qpoases", mode="fused")
+    out = {}
+    for name, steps in bench.windows.items():
+        times = []
+        for k in steps[:: max(1, len(steps) // 2000)]:
+            controller.step(bench.inputs[k])
+            compiled, _ = plan_of(controller, bench.inputs[k])
+            conics = [compiled.conics[n.index] for n in compiled.nodes]
+            times.append(sum(c.stats(stats_memory(c))["t_wall_solver"] for c in conics))
+        out[name] = 1e6 * float(np.median(times))
+    return out
 
 
 def check_agreement(bench: HQPBench) -> dict[str, dict[str, float]]:
@@ -816,7 +845,7 @@ GOAL_PATHS = (
 """The evaluation paths the ratio goal is checked on (diagnostic rows are not paths)."""
 
 
-def split_lines(rows: Sequence[Row]) -> list[str]:
+def split_lines(rows: Sequence[Row], solver_us: Mapping[str, float]) -> list[str]:
     """Where the default path's time goes, from its diagnostic rows (medians, µs)."""
     out = []
     for scenario in ("plain cascade", "swap in progress"):
@@ -828,11 +857,13 @@ def split_lines(rows: Sequence[Row]) -> list[str]:
         rest = total - one
         out.append(
             f"- {scenario}: run step {total:.0f} µs = the one step Function {one:.0f} µs "
-            f"({100 * one / total:.0f} %; its plan Function of qpOASES solves alone "
-            f"{solve:.0f} µs) + Python (plan lookup, copies, result) {rest:.0f} µs "
+            f"({100 * one / total:.0f} %; its plan Function alone, the QPs and their "
+            f"assembly, {solve:.0f} µs) + Python (plan lookup, copies, result) {rest:.0f} µs "
             f"({100 * rest / total:.0f} %). The fused controller.step path takes {fused:.0f} "
             f"µs, of which reading every QP's status {status:.0f} µs, which the run step "
-            "reads only after a failure."
+            f"reads only after a failure. qpOASES's own solver time (conic statistics "
+            f"t_wall_solver summed over the QPs) is {solver_us[scenario]:.0f} µs of the plan "
+            "Function; the rest is CasADi's conic interface and the MX virtual machine."
         )
     return out
 
@@ -993,7 +1024,7 @@ def render(results: Mapping[str, Any]) -> str:
         "",
         "From the diagnostic rows of the torque table (medians, measured side by side):",
         "",
-        *split_lines(paper),
+        *split_lines(paper, results["hqp"]["torque"]["qpoases_solver_us"]),
         "",
         "cProfile of the run step on the swap window (own time; the step Function's C "
         "work is counted in `CompiledEvaluator.__call__`, which calls it):",

@@ -21,7 +21,7 @@ HQP_PATHS = (
     "qrqp · generated C, C loop",
     "qpOASES · its plan Function alone",
     "qpOASES · reading every QP's status",
-    "qpOASES · one step Function (model + QPs), buffer API",
+    "qpOASES · one step Function (compiled model + QPs), buffer API",
     "qrqp · one step Function, generated C via casadi.external",
     "daqp · one step Function, generated C via casadi.external",
     "qpOASES · per-QP Python reference path",

@@ -81,6 +81,14 @@ the first changed one, which are solved once):
 * non-consecutive swaps, cyclic reorders and several simultaneous events use the same
   rule; the count is |prefix| + |old below it| + |new below it| + |C below it|, without
   the references that no row and no damping target uses.
+* these counts solve every reference in full, as the paper does. A reference enters C
+  only through ``A_X u*_ref`` of C's offset rows and through damping targets; for an
+  equality task X that value is fixed at X's own level of the reference, so the engine
+  stops a reference after the deepest such level (:func:`.cascade.solved_levels`): a
+  swap of equality levels k, k + 1 of n then costs n + 4 (7 instead of 9 for k = 1 of
+  n = 3; unchanged for the last two levels, whose sinking task is pinned towards both
+  references as a damping target). Insertions and replacements are unchanged (the
+  offset task is not in the reference it is offset by).
 
 State-driven activations (joint-limit buffer, distance, manipulability) act on tasks that
 stay in the stack. A task T with 0 < h < 1 is inserted with weight h relative to the same
