@@ -33,6 +33,7 @@ on_failure             no         ``hold`` (default: keep the last good command)
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tomllib
 from collections.abc import Mapping
@@ -114,6 +115,15 @@ class Case:
     def error(self, key: str, expected: str, value: Any = None) -> CaseError:
         """A :class:`CaseError` about ``key`` of this case."""
         return CaseError(self.file, key, expected, value)
+
+    def with_controller_options(self, **options: Any) -> Case:
+        """This case with its ``[controller_options]`` updated by ``options``.
+
+        For sweeps and comparisons, e.g. ``case.with_controller_options(solver="daqp")``;
+        the options are validated when the case is prepared.
+        """
+        merged = {**dict(self.controller_options), **options}
+        return dataclasses.replace(self, controller_options=merged)
 
 
 def resolve_case_path(name_or_path: str | Path) -> Path:

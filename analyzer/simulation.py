@@ -11,7 +11,11 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
 1. targets -> parameter vector p_k; one call of the compiled task Function gives every
    task's rows (A, lower, upper), values and activation signals, and M, h at the
    acceleration/torque levels;
-2. the controller is called once (timed alone with ``perf_counter_ns``);
+2. the controller is called once (timed alone with ``perf_counter_ns``). For the HQP
+   controller in its default mode ``"step"`` that call is :class:`analyzer.step.
+   StepRunner`: ONE Function per plan with the task model inside (so the model is
+   evaluated again within the timed call), built on a plan's first use (that step's time
+   includes the build); other controllers and modes get the rows of step 1;
 3. a failed or non-finite step is flagged, counted and replaced by the documented
    fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
    ends after logging the step);

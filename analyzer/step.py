@@ -40,6 +40,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -304,14 +305,13 @@ class StepRunner:
     run loop still evaluates the task model itself for logging and for the state-driven
     activations that select the plan, so the model is evaluated twice per step).
 
-    Failures: the conics are built with ``error_on_fail = true``; a failed QP stops the
-    evaluation, and only then are the conic statistics read to name it: the first QP in
-    solve order whose statistics report a failure and differ from those read at the
-    previous failure (a QP that did not run keeps its old statistics), else the first one
-    reporting a failure (solvers without timings repeat identical statistics). CasADi prints the
-    failing conic's inputs on stderr: during the evaluation ``sys.stderr`` and file
-    descriptor 2 go to temporary buffers, emptied after each failure (the step's status
-    says what failed) and passed on to stderr by :meth:`close`.
+    Failures: the conics are built with ``error_on_fail = true``, so a failed QP stops the
+    evaluation with an error that names its conic (``hqp_qp<k>``); only then is that
+    conic's status read. Building a new plan's step Function, or an evaluation error
+    that names no QP, fails the step with the error's text. CasADi prints the failing
+    conic's inputs on stderr: during the evaluation ``sys.stderr`` and file descriptor 2
+    go to temporary buffers; what a failed evaluation wrote is dropped (the step's status
+    says what failed), anything else is passed on to stderr by :meth:`close`.
 
     Args:
         setup: a prepared HQP case without singular splits (:meth:`applies`).
@@ -326,11 +326,14 @@ class StepRunner:
         self.setup = setup
         self.nq = setup.model.nq
         self._tasks = setup.task_eval.function
-        self._steps: dict[int, tuple[CompiledEvaluator, dict[str, Any]]] = {}
-        self._reported: dict[tuple[int, int], dict] = {}
-        self._quiet = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close()); native fd 2
+        self._steps: dict[Any, tuple[CompiledEvaluator, dict[str, Any]]] = {}
         self._quiet_text = io.StringIO()  # CasADi's messages, written through sys.stderr
-        self._stderr = os.dup(2)
+        self._quiet = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close()); native fd 2
+        try:
+            self._stderr = os.dup(2)
+        except OSError:
+            self._quiet.close()
+            raise
 
     @staticmethod
     def applies(setup: Setup) -> bool:
@@ -345,9 +348,12 @@ class StepRunner:
         self.close()
 
     def close(self) -> None:
-        """Pass on what the native code printed on stderr outside failures; free the files."""
+        """Restore stderr, pass on what was printed there outside failures, free the files."""
         if self._quiet.closed:
             return
+        os.dup2(self._stderr, 2)
+        if sys.stderr is self._quiet_text:
+            sys.stderr = sys.__stderr__
         self._quiet.seek(0)
         text = (self._quiet.read().decode(errors="replace") + self._quiet_text.getvalue()).strip()
         self._quiet.close()
@@ -356,34 +362,42 @@ class StepRunner:
             print(text, file=sys.stderr)
 
     def _entry(self, compiled: Any) -> tuple[CompiledEvaluator, dict[str, Any]]:
-        if id(compiled) not in self._steps:
+        """The evaluator and the (shared, read-only) extras of ``compiled``'s step."""
+        if compiled not in self._steps:
             step = StepFunction(self.setup, compiled, f"run_step_{len(self._steps)}", self._tasks)
             extras = {
                 "solver": self.controller.solver,
                 "mode": "step",
-                "qp_cascades": [n.cascade for n in compiled.nodes],
-                "qp_levels": [n.level for n in compiled.nodes],
+                "qp_cascades": tuple(n.cascade for n in compiled.nodes),
+                "qp_levels": tuple(n.level for n in compiled.nodes),
             }
-            self._steps[id(compiled)] = (CompiledEvaluator(step.function), extras)
-        return self._steps[id(compiled)]
+            self._steps[compiled] = (CompiledEvaluator(step.function), extras)
+        return self._steps[compiled]
 
     def __call__(self, inp: StepInput, p: np.ndarray) -> StepResult:
         """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p."""
         compiled, weights = self.controller.plan(inp)
         if isinstance(compiled, Exception):
-            return StepResult(np.full(self.nq, np.nan), False, f"hqp: unsupported: {compiled}", 0)
-        evaluator, extras = self._entry(compiled)
+            from analyzer.controllers.hqp.controller import unsupported_result
+
+            return unsupported_result(self.nq, compiled)
         nodes = len(compiled.nodes)
-        stderr, sys.stderr = sys.stderr, self._quiet_text
-        os.dup2(self._quiet.fileno(), 2)
+        failed = np.full(self.nq, np.nan)
         try:
+            evaluator, extras = self._entry(compiled)
+        except (RuntimeError, AnalyzerError) as exc:
+            return StepResult(failed, False, f"hqp: building the step Function: {_last(exc)}", 0)
+        stderr = sys.stderr
+        marks = (self._quiet.tell(), self._quiet_text.tell())
+        try:
+            sys.stderr = self._quiet_text
+            os.dup2(self._quiet.fileno(), 2)
             out = evaluator(inp.q, inp.dq, p, np.asarray(weights, float))
         except RuntimeError as exc:
-            self._quiet.seek(0)
-            self._quiet.truncate()
-            self._quiet_text.seek(0)
-            self._quiet_text.truncate()
-            return StepResult(np.full(self.nq, np.nan), False, self._failure(compiled, exc), nodes)
+            for buffer, mark in zip((self._quiet, self._quiet_text), marks, strict=True):
+                buffer.seek(mark)  # drop the failing conic's dump, keep the rest
+                buffer.truncate()
+            return StepResult(failed, False, self._failure(compiled, exc), nodes)
         finally:
             os.dup2(self._stderr, 2)
             sys.stderr = stderr
@@ -396,28 +410,24 @@ class StepRunner:
         return StepResult(u, True, "ok", nodes, level_commands, extras)
 
     def _failure(self, compiled: Any, exc: RuntimeError) -> str:
-        """Name the QP that stopped the evaluation (class docstring), else the error."""
+        """The status of the QP named in the evaluation error, else the error's last line."""
         from analyzer.controllers.hqp.controller import qp_failure
         from analyzer.controllers.hqp.solvers import read_status, stats_memory
 
-        fresh, repeated = None, None
-        for node in compiled.nodes:
+        named = re.findall(r"for 'hqp_qp(\d+)'", str(exc))
+        if named and int(named[-1]) < len(compiled.nodes):
+            node = compiled.nodes[int(named[-1])]
             conic = compiled.conics[node.index]
             memory = stats_memory(conic)
-            if memory is None:
-                continue
-            stats = conic.stats(memory)
-            key = (id(compiled), node.index)
-            if not stats.get("success", False):
-                message = qp_failure(self.controller.solver, node, read_status(conic, memory))
-                if fresh is None and stats != self._reported.get(key):
-                    fresh = message
-                repeated = repeated or message
-            self._reported[key] = stats
-        if fresh or repeated:
-            return fresh or repeated
-        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        return f"{self.controller.solver}: {reason}"
+            if memory is not None:
+                return qp_failure(self.controller.solver, node, read_status(conic, memory))
+        return f"{self.controller.solver}: {_last(exc)}"
+
+
+def _last(exc: BaseException) -> str:
+    """The last line of an error message (CasADi's carry their call stack first)."""
+    text = str(exc).strip()
+    return text.splitlines()[-1] if text else type(exc).__name__
 
 
 # --------------------------------------------------------------------------- open loop
@@ -436,6 +446,7 @@ class OpenLoop:
         weights: per step, the weight vector of its plan.
         q, dq: the held state.
         dt: control period in s.
+        controller: the HQP controller whose plans the steps hold (fused mode).
     """
 
     steps: tuple[StepFunction, ...]
@@ -446,6 +457,7 @@ class OpenLoop:
     q: np.ndarray
     dq: np.ndarray
     dt: float
+    controller: Any = None
 
     @property
     def max_weights(self) -> int:
@@ -511,6 +523,7 @@ def open_loop(
         q,
         dq,
         case.dt,
+        controller,
     )
 
 
@@ -546,27 +559,42 @@ def evaluate_open_loop(
 
 
 def check_open_loop(setup: Setup, loop: OpenLoop, solver: str) -> None:
-    """Solve every plan of ``loop`` at its first, middle and last step, reading every QP's
-    status (the controller's fused path on the same held state, targets and weights).
+    """Solve every plan of ``loop`` at its first, middle and last step twice: through the
+    controller that built it (fused path, every QP's status read) and through its step
+    Function (what is exported), and compare the commands.
 
     The exported C keeps ``error_on_fail = false`` and cannot tell a failed QP from a
     solved one, so the check runs before anything is written.
 
     Raises:
-        SolverError: a QP of a plan fails there or the command is not finite (qrqp and
-            DAQP stop on the linearly dependent fixed rows of a conflicting non-final
-            level, see :mod:`analyzer.controllers.hqp.solvers`), naming the plan, the step
-            and the QP.
+        SolverError: a QP of a plan fails there, the command is not finite (qrqp and DAQP
+            stop on the linearly dependent fixed rows of a conflicting non-final level, see
+            :mod:`analyzer.controllers.hqp.solvers`), or the step Function disagrees with
+            the controller, naming the plan, the step and the QP.
     """
     from analyzer.errors import SolverError
 
-    controller = hqp_controller(setup, solver=solver, mode="fused")
-    for i, label in enumerate(loop.labels):
+    for i, (step, label) in enumerate(zip(loop.steps, loop.labels, strict=True)):
         where = np.flatnonzero(loop.plan == i)
+        evaluator = step_evaluator(step)
         for k in sorted({int(where[0]), int(where[where.size // 2]), int(where[-1])}):
-            result = controller.step(step_input(setup, k * loop.dt, loop.q, loop.dq))
+            inp = step_input(setup, k * loop.dt, loop.q, loop.dq)
+            if plan_of(loop.controller, inp)[0] is not step.compiled:
+                raise AnalyzerError(f"open loop: step {k} is not solved by plan {i} ({label})")
+            result = loop.controller.step(inp)
             if not result.found:
                 raise SolverError(solver, f"plan {i} ({label}) fails at step {k}: {result.status}")
+            command = evaluator(loop.q, loop.dq, loop.params[k], loop.weights[k])[1]
+            expected = result.command
+            if setup.case.level == "torque":
+                expected = inp.mass_matrix @ expected + inp.bias
+            scale = max(1.0, float(np.abs(expected).max()))
+            if not np.allclose(command, expected, rtol=0.0, atol=1e-8 * scale):
+                raise SolverError(
+                    solver,
+                    f"plan {i} ({label}): the step Function's command differs from the "
+                    f"controller's by {np.abs(command - expected).max():.1e} at step {k}",
+                )
 
 
 def reference_commands(setup: Setup, *, solver: str, times: Sequence[float]) -> np.ndarray:

@@ -891,8 +891,10 @@ def goals_section(
             default.stats.median,
             60.0,
             "µs",
-            f"{default.qps} QPs; the qpOASES solves alone take {solve.stats.median:.0f} µs "
-            f"({solve.stats.median / default.qps:.0f} µs per QP); see the split above",
+            f"{default.qps} QPs; their plan Function alone takes {solve.stats.median:.0f} µs, "
+            f"of which qpOASES's own solver time "
+            f"{hqp['torque']['qpoases_solver_us']['swap in progress']:.0f} µs (hot starts, "
+            "no active-set change: the matrix update and factorisation); see the split above",
         ),
     ]
     for level, label in (("torque", "ID"), ("velocity", "IK")):

@@ -37,6 +37,16 @@ def test_case_by_name_and_defaults():
     assert case.schedule[1].stack == (("ee",), ("link2",))
 
 
+def test_with_controller_options_merges_and_leaves_the_case_alone():
+    case = load_case("singularity_hqp")
+    before = dict(case.controller_options)
+    assert before.get("solver") == "qrqp"
+    swept = case.with_controller_options(solver="daqp", mode="reference")
+    assert dict(swept.controller_options) == {**before, "solver": "daqp", "mode": "reference"}
+    assert dict(case.controller_options) == before
+    assert (swept.name, swept.schedule, swept.file) == (case.name, case.schedule, case.file)
+
+
 def _expect(raw: dict, key: str, tmp_path: Path) -> CaseError:
     path = tmp_path / "bad.toml"
     with pytest.raises(CaseError) as info:

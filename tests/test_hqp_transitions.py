@@ -226,10 +226,9 @@ def _equality_count(old: Stack, new: Stack) -> int:
 def test_swap_of_equality_levels_solves_the_references_down_to_the_swapped_pair(n, k):
     old = _levels(n)
     new = (*old[: k - 1], old[k], old[k - 1], *old[k + 1 :])
-    kim = 3 * n - 2 * k + 2
-    # the last pair is pinned towards the interpolated references (a damping target): full
-    assert _equality_count(old, new) == (kim if k == n - 1 else n + 4)
-    assert _equality_count(old, new) <= kim
+    assert _equality_count(old, new) == n + 4
+    # Kim's 3n - 2k + 2 solves both references in full; equal only for the last two levels
+    assert (n + 4 == 3 * n - 2 * k + 2) == (k == n - 1)
 
 
 @pytest.mark.parametrize(("n", "k"), NK)
@@ -251,27 +250,25 @@ def _all_equality(seed: int) -> dict[str, TaskRows]:
     return out
 
 
-CUT_CASES = {
-    "swap_equality": ((("a",), ("c",), ("e",)), (("c",), ("a",), ("e",))),
-    "swap_mixed": CASES["swap"],
-    "swap_1_3_of_3": CASES["swap_1_3_of_3"],
-    "cyclic_kim": CASES["cyclic_kim"],
+EQ_SWAP = ((("a",), ("c",), ("e",)), (("c",), ("a",), ("e",)))
+CUT_CASES = {  # (old, new, partial state-driven tasks): (QPs cut, QPs full)
+    "swap_equality": (*EQ_SWAP, (), (7, 9)),
+    "swap_mixed": (*CASES["swap"], (), (8, 9)),  # b is an inequality: the old ref stays full
+    "swap_with_partial_task": (*EQ_SWAP, ("e",), (11, 13)),
 }
 
 
 @pytest.mark.parametrize("level", ["velocity", "torque"])
 @pytest.mark.parametrize("case", sorted(CUT_CASES))
 def test_cut_references_give_the_command_of_the_full_construction(case, level):
-    old, new = CUT_CASES[case]
+    old, new, partial, counts = CUT_CASES[case]
     tasks = {**random_tasks(4), **_all_equality(4)}
     M, h = dynamics(4) if level == "torque" else (None, None)
-    plan = build_plan(old, new, in_transition=True)
+    plan = build_plan(old, new, in_transition=True, partial=partial)
     equality = {t: tasks[t].equality for t in plan.tasks}
-    cut, full = len(qp_nodes(plan, equality)[0]), len(qp_nodes(plan)[0])
-    if case == "swap_equality":
-        assert (cut, full) == (7, 9)
-    for beta in (0.0, 0.2, 0.5, 0.9, 1.0):
-        w = {BETA: beta}
+    assert (len(qp_nodes(plan, equality)[0]), len(qp_nodes(plan)[0])) == counts
+    for beta, activation in ((0.0, 0.3), (0.2, 0.7), (0.5, 1.0), (0.9, 0.5), (1.0, 0.2)):
+        w = {BETA: beta, **{activation_weight(t): activation for t in partial}}
         np.testing.assert_allclose(
             solve_plan(plan, tasks, w, level, M, h, equality),
             solve_plan(plan, tasks, w, level, M, h),

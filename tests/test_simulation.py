@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import tomllib
 from pathlib import Path
@@ -201,10 +200,7 @@ def test_bad_input_needing_the_model(change, key, tmp_path):
 
 @pytest.mark.parametrize("mode", ["step", "fused"])
 def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
-    case = short_case("planar_insertion_hqp", duration=0.01)
-    case = dataclasses.replace(
-        case, controller_options={**dict(case.controller_options), "mode": mode}
-    )
+    case = short_case("planar_insertion_hqp", duration=0.01).with_controller_options(mode=mode)
     setup = prepare(case)
     evaluate = setup.task_eval
     calls = []

@@ -7,7 +7,6 @@ from Python), and the generated C compared with the interpreted CasADi Function.
 
 from __future__ import annotations
 
-import dataclasses
 import re
 import subprocess
 import tomllib
@@ -120,13 +119,6 @@ def test_compiled_step_equals_the_reference_path(name: str) -> None:
         assert max(s.layout.nodes for s in loop.steps) > min(s.layout.nodes for s in loop.steps)
 
 
-def with_options(case, **options):
-    """``case`` with its ``[controller_options]`` updated by ``options``."""
-    return dataclasses.replace(
-        case, controller_options={**dict(case.controller_options), **options}
-    )
-
-
 @pytest.mark.parametrize("name", PAPER_HQP_CASES)
 def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_path: Path) -> None:
     """A closed-loop run through StepRunner (default) == one through per-QP Python calls."""
@@ -138,7 +130,7 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
     runs = {}
     for mode in ("step", "reference"):
         path = tmp_path / f"{mode}.mcap"
-        result = simulate(prepare(with_options(case, mode=mode)), path, progress=False)
+        result = simulate(prepare(case.with_controller_options(mode=mode)), path, progress=False)
         assert result.failed_steps == 0
         runs[mode] = read_run(path)
     step, reference = runs["step"], runs["reference"]
@@ -151,8 +143,8 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
 def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
     tmp_path: Path, capfd: pytest.CaptureFixture
 ) -> None:
-    case = with_options(
-        compressed_case("joint_limit_hqp", 0.05), solver="qrqp", solver_options={"max_iter": 0}
+    case = compressed_case("joint_limit_hqp", 0.05).with_controller_options(
+        solver="qrqp", solver_options={"max_iter": 0}
     )
     setup = prepare(case)
     assert StepRunner.applies(setup)
@@ -161,8 +153,10 @@ def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
     captured = capfd.readouterr()
     run = read_run(tmp_path / "run.mcap")
     assert result.failed_steps == case.steps + 1 == int(np.sum(~run.found))
-    for status in set(run.status):
-        assert re.fullmatch(r"qrqp: .+ at level \d+ \(cascade '\w+'\)", status), status
+    for status in set(run.status):  # with no iteration allowed the first QP to run fails
+        assert re.fullmatch(
+            r"qrqp: Maximum number of iterations reached at level 0 \(cascade '\w+'\)", status
+        ), status
     assert "Input 0" not in captured.err + captured.out  # CasADi's dump of the failing QP
 
 

@@ -105,7 +105,7 @@ def solved_levels(plan: Plan, equality: Mapping[str, bool] | None = None) -> dic
     u_ℓ the pure level ℓ returns. R is then solved only down to the deepest such level (its
     last solved level stays pure, undamped); a target, an inequality task or a task R does
     not hold needs all of R. This drops only QPs whose results are not used, so the command
-    is the same (tests/test_hqp_cascade.py compares both). Paper decision: Kim 2019 counts
+    is the same (tests/test_hqp_transitions.py compares both). Paper decision: Kim 2019 counts
     full references (3n − 2k + 2 QPs for a swap of levels k, k + 1 of n); its eq. (17) uses
     them only through such offsets, so with equality tasks we solve fewer (:func:`qp_nodes`).
 
@@ -388,8 +388,9 @@ class CascadeEngine:
         (see :mod:`.solvers` for which plugin uses it and what it costs in accuracy).
         """
         nq = self.settings.nq
-        eq = [i for i, flag in enumerate(current.equality) if flag]
-        ineq = [i for i in range(current.A.shape[0]) if i not in set(eq)]
+        flags = current.equality or (False,) * current.A.shape[0]
+        eq = [i for i, flag in enumerate(flags) if flag]
+        ineq = [i for i, flag in enumerate(flags) if not flag]
         m = len(ineq)
         A_f = ca.vertcat(ca.DM(0, nq), *[f.A for f in fixed])
         mf = A_f.shape[0]
@@ -438,7 +439,8 @@ class PlanResult:
         node_commands: (n_nodes, nq) solution of every QP node, in solve order.
         node_slacks: each node's own least slack at its solution.
         output_slack: slacks of the output cascade's rows at the command.
-        statuses: one :class:`QPStatus` per node.
+        statuses: one :class:`QPStatus` per node (also after an exception, for the QPs
+            that ran).
         error: a solver exception message, if one was raised.
     """
 
@@ -560,15 +562,24 @@ class CompiledPlan:
     ) -> PlanResult:
         """Evaluate the plan on one step's numbers (``weights`` in ``plan.weights`` order)."""
         solve = self._solve_fused if self.mode == "fused" else self._solve_reference
+        self._statuses: dict[int, QPStatus] = {}
         try:
             return solve(A, lower, upper, weights, D, e)
         except RuntimeError as exc:  # e.g. CasADi's "Ill-posed problem detected"
+            # often raised by the QP after a failed one (whose solution is not a number):
+            # keep the statuses, so that the failed QP is the one reported
+            if self.mode == "fused":
+                statuses = tuple(self._fused_status(n) for n in self.nodes)
+            else:
+                missing = QPStatus(False, "not evaluated (an error stopped the cascade)")
+                statuses = tuple(self._statuses.get(n.index, missing) for n in self.nodes)
             nq = self.settings.nq
             nan = np.full(nq, np.nan)
-            return PlanResult(nan, np.full((len(self.nodes), nq), np.nan), (), nan, (), str(exc))
+            nodes = np.full((len(self.nodes), nq), np.nan)
+            return PlanResult(nan, nodes, (), nan, statuses, str(exc))
 
     def _solve_reference(self, A, lower, upper, weights, D, e) -> PlanResult:
-        statuses: dict[int, QPStatus] = {}
+        statuses = self._statuses
 
         def call(node: QPNode, qp: Mapping[str, Any]) -> Any:
             x = self._call(node, qp)

@@ -31,6 +31,11 @@ def qp_failure(solver: str, node: QPNode, status: QPStatus) -> str:
     return f"{solver}: {status.status} at level {node.level} (cascade {node.cascade!r})"
 
 
+def unsupported_result(nq: int, error: UnsupportedTransitionError) -> StepResult:
+    """The failed step of a stack change that has no construction (no QP solved)."""
+    return StepResult(np.full(nq, np.nan), False, f"hqp: unsupported: {error}", 0)
+
+
 def _unit(x: float) -> float:
     """``x`` clipped to [0, 1] (NaN stays NaN); np.clip costs ≈ 5 µs on a scalar."""
     x = float(x)
@@ -132,7 +137,7 @@ class HQPController:
         )
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
-        self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}
+        self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
 
     @staticmethod
     def _mode(mode: Any, fused: Any) -> str:
@@ -260,8 +265,7 @@ class HQPController:
         """Solve one step's cascades (see the class docstring)."""
         compiled, weights = self.plan(inp)
         if isinstance(compiled, UnsupportedTransitionError):
-            nan = np.full(self.nq, np.nan)
-            return StepResult(nan, False, f"hqp: unsupported: {compiled}", 0)
+            return unsupported_result(self.nq, compiled)
         D, e = self._metric(inp)
         result = compiled.solve(
             {t: inp.tasks[t].A for t in compiled.tasks},
@@ -282,11 +286,16 @@ class HQPController:
         )
 
     def _status(self, compiled: CompiledPlan, result: PlanResult) -> tuple[bool, str]:
+        """The first failed QP in solve order, else the exception, else a non-finite command.
+
+        A failed QP's solution is not a number, so the next QP often raises CasADi's
+        "Ill-posed problem" on its bounds: the QP reported is the one that failed first.
+        """
+        for node, status in zip(compiled.nodes, result.statuses, strict=False):
+            if not status.success and not status.status.startswith("not evaluated"):
+                return False, qp_failure(self.solver, node, status)
         if result.error is not None:
             return False, f"{self.solver}: {result.error}"
-        for node, status in zip(compiled.nodes, result.statuses, strict=True):
-            if not status.success:
-                return False, qp_failure(self.solver, node, status)
         if not np.all(np.isfinite(result.command)):
             return False, f"{self.solver}: non-finite command"
         return True, "ok"
@@ -307,7 +316,7 @@ class HQPController:
             new: the nominal new stack of the step.
             D, e: mass matrix and bias at the torque level (None elsewhere).
         """
-        key = (id(compiled), new)
+        key = (compiled, new)
         if key not in self._level_nodes:
             plan: Plan = compiled.plan
             output = plan.cascade(plan.output)
@@ -332,7 +341,7 @@ class HQPController:
     def _extras(self, compiled: CompiledPlan, result: PlanResult) -> dict[str, Any]:
         return {
             "solver": self.solver,
-            "mode": self.mode,
+            "mode": compiled.mode,  # the path that ran ("step" runs this one outside a case run)
             "qp_cascades": [n.cascade for n in compiled.nodes],
             "qp_levels": [n.level for n in compiled.nodes],
             "qp_status": [s.status for s in result.statuses],
@@ -342,4 +351,4 @@ class HQPController:
         }
 
 
-__all__ = ["SOLVERS", "HQPController", "qp_failure"]
+__all__ = ["SOLVERS", "HQPController", "qp_failure", "unsupported_result"]
