@@ -225,8 +225,7 @@ class StepFunction:
         A, lo, up = out[0], out[1], out[2]
         where = {lay.name: lay.rows for lay in setup.layouts}
         # the plan's tasks in its row order, each scaled by sqrt(weight) (_task_rows): one
-        # selection node (and one product) per matrix, not one per task (MX nodes cost
-        # ≈ 1 µs each when the Function is interpreted)
+        # selection (and one product) per matrix
         index = [i for t in compiled.tasks for i in range(A.shape[0])[where[t]]]
         scale = np.concatenate(
             [

@@ -365,6 +365,7 @@ class HQPBench:
     inputs: list[Any]
     windows: dict[str, range]
     qps: dict[str, int] = field(default_factory=dict)
+    slack_setup: Any = None  # the same case with equality_slacks = "keep" (DAQP diagnostic)
 
 
 def hqp_bench(level: str, window: int, *, codegen: bool) -> HQPBench:
@@ -372,11 +373,13 @@ def hqp_bench(level: str, window: int, *, codegen: bool) -> HQPBench:
     from analyzer.step import open_loop, step_input
 
     setup = load(panda_case(level, window), codegen=codegen)
+    keep = panda_case(level, window)
+    keep["controller_options"] = {**keep["controller_options"], "equality_slacks": "keep"}
     loops = {solver: open_loop(setup, solver=solver) for solver in ("qpoases", "qrqp", "daqp")}
     loop = loops["qpoases"]
     inputs = [step_input(setup, k * DT, loop.q, loop.dq) for k in range(len(loop.plan))]
     windows = {name: window_steps(i, window) for name, i in PANDA_WINDOWS.items()}
-    bench = HQPBench(level, setup, loops, inputs, windows)
+    bench = HQPBench(level, setup, loops, inputs, windows, slack_setup=load(keep, codegen=codegen))
     for name, steps in windows.items():
         plans = set(loop.plan[list(steps)].tolist())
         if len(plans) != 1:
@@ -510,13 +513,19 @@ def task_params(setup: Any, k: int) -> np.ndarray:
     return task_parameters(setup, k * DT)
 
 
-def c_loop_rows(bench: HQPBench, solver: str, *, quick: bool) -> list[Row]:
-    """Rows from the generated example program's own clock_gettime timings."""
+def c_loop_rows(
+    bench: HQPBench, solver: str, *, quick: bool, setup: Any = None, variant: str = ""
+) -> list[Row]:
+    """Rows from the generated example program's own clock_gettime timings.
+
+    ``setup`` (default the bench case) and ``variant`` (a label after the solver name)
+    select another formulation of the same schedule, whose plans come in the same order.
+    """
     from analyzer.codegen import export_step_package
 
     loop = bench.loops[solver]
     with tempfile.TemporaryDirectory(prefix=f"bench-{solver}-") as tmp:
-        folder = export_step_package(bench.setup, Path(tmp) / "pkg", solver=solver)
+        folder = export_step_package(setup or bench.setup, Path(tmp) / "pkg", solver=solver)
         flags = ["CFLAGS=-std=c99 -O0 -Wall -Wextra -Werror -Wno-unused-parameter"] if quick else []
         subprocess.run(["make", "-s", *flags], cwd=folder, check=True, capture_output=True)
         done = subprocess.run(
@@ -539,7 +548,7 @@ def c_loop_rows(bench: HQPBench, solver: str, *, quick: bool) -> list[Row]:
         rows.append(
             Row(
                 name,
-                f"{solver} · generated C, C loop (example main, {opt})",
+                f"{solver}{variant} · generated C, C loop (example main, {opt})",
                 int(entry["qps"]),
                 Stats(ns[0] * 1e-3, ns[1] * 1e-3, ns[2] * 1e-3, calls),
                 note=note,
@@ -570,6 +579,13 @@ def hqp_table(bench: HQPBench, *, rounds: int, warmup: int, quick: bool) -> dict
         rows.append(Row(scenario, path, qps, stats_of(ns)))
     for solver in ("daqp", "qrqp"):
         rows += c_loop_rows(bench, solver, quick=quick)
+    rows += c_loop_rows(
+        bench,
+        "daqp",
+        quick=quick,
+        setup=bench.slack_setup,
+        variant=" (equality rows as slack variables)",
+    )
     names = list(paths)
     names[1:1] = sorted({r.path for r in rows} - set(paths))  # C loops after the default
     rows = ordered(rows, names, ["plain cascade", "insertion in progress", "swap in progress"])
@@ -983,7 +999,10 @@ def render(results: Mapping[str, Any]) -> str:
             "the linearly dependent fixed rows a conflicting non-final level leaves "
             "(analyzer/controllers/hqp/solvers.py), so the bench keeps every non-final level "
             "satisfiable and the conflict in the last level (the posture). 'QPs' of the numpy "
-            "baseline counts cascades; 'µs / QP' is the median over the QP count.",
+            "baseline counts cascades; 'µs / QP' is the median over the QP count. DAQP takes "
+            "equality rows as a least-squares objective by default; the 'daqp (equality rows "
+            "as slack variables)' row exports the same schedule with the controller option "
+            '`equality_slacks = "keep"` (analyzer/controllers/hqp/solvers.py).',
             "",
             *table(hqp["rows"]),
             "",

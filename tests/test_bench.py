@@ -19,6 +19,7 @@ HQP_PATHS = (
     "qpOASES · controller.step (fused plan, buffer API)",
     "daqp · generated C, C loop",
     "qrqp · generated C, C loop",
+    "daqp (equality rows as slack variables) · generated C, C loop",
     "qpOASES · its plan Function alone",
     "qpOASES · reading every QP's status",
     "qpOASES · one step Function (compiled model + QPs), buffer API",

@@ -204,6 +204,7 @@ def test_plain_cascade_solves_one_qp_per_level_and_shares_nothing_more():
         ({"mode": "fused", "fused": False}, "disagree"),
         ({"solver_options": 3}, "solver_options"),
         ({"task_weights": {"a": -1.0}}, "task_weights.a"),
+        ({"equality_slacks": "drop"}, "equality_slacks"),
     ],
 )
 def test_invalid_options_raise_value_errors_naming_them(options, match):
@@ -225,41 +226,25 @@ def test_torque_level_without_dynamics_is_rejected():
 
 
 def test_daqp_least_squares_levels_match_the_slack_form_with_fewer_variables():
-    """DAQP solves equality rows as a least-squares objective (solvers.py); same command as
-    the slack-variable form of the same cascade, and as qpOASES's."""
-    from analyzer.controllers.hqp.cascade import CompiledPlan, Settings
-
+    """DAQP solves equality rows as a least-squares objective by default (solvers.py); same
+    command as its slack-variable form (``equality_slacks = "keep"``) and as qpOASES's."""
     rng = np.random.default_rng(7)
     nq = 7
     tasks = _random_equalities(rng, nq, {"t1": 3, "t2": 2, "t3": 4})
     centre = rng.standard_normal(2)
     tasks["box"] = TaskRows("box", rng.standard_normal((2, nq)), centre - 0.1, centre + 0.1, False)
     old, new = (("t1",), ("box", "t2"), ("t3",)), (("box", "t2"), ("t1",), ("t3",))
-    plan = build_plan(old, new, in_transition=True)
-    equality = {t: tasks[t].equality for t in plan.tasks}
-    dims = {t: tasks[t].dim for t in plan.tasks}
     commands, sizes = {}, {}
-    for solver, eliminate in (("daqp", True), ("daqp", False), ("qpoases", False)):
-        compiled = CompiledPlan(
-            plan,
-            dims,
-            Settings(nq, False, 1e-6, 1e-12, (), eliminate),
-            solver=solver,
-            solver_options={},
-            mode="reference",
-            equality=equality,
+    for solver, slacks in (("daqp", None), ("daqp", "keep"), ("qpoases", None)):
+        options = {} if slacks is None else {"equality_slacks": slacks}
+        controller = HQPController(
+            nq=nq, level="velocity", transition="hqp", solver=solver, mode="reference", **options
         )
-        result = compiled.solve(
-            {t: tasks[t].A for t in plan.tasks},
-            {t: tasks[t].lower for t in plan.tasks},
-            {t: tasks[t].upper for t in plan.tasks},
-            [0.4],
-            None,
-            None,
-        )
-        assert all(s.success for s in result.statuses), (solver, eliminate)
-        commands[solver, eliminate] = result.command
-        sizes[solver, eliminate] = sum(c.size1_in(0) for c in compiled.conics.values())
-    np.testing.assert_allclose(commands["daqp", True], commands["qpoases", False], atol=1e-8)
-    np.testing.assert_allclose(commands["daqp", True], commands["daqp", False], atol=1e-6)
-    assert sizes["daqp", True] < sizes["daqp", False]
+        result = _step(controller, tasks, new, old=old, beta=0.4)
+        assert result.found, (solver, slacks, result.status)
+        commands[solver, slacks] = result.command
+        (compiled,) = controller._plans.values()
+        sizes[solver, slacks] = sum(c.size1_in(0) for c in compiled.conics.values())
+    np.testing.assert_allclose(commands["daqp", None], commands["qpoases", None], atol=1e-8)
+    np.testing.assert_allclose(commands["daqp", None], commands["daqp", "keep"], atol=1e-6)
+    assert sizes["daqp", None] < sizes["daqp", "keep"] == sizes["qpoases", None]

@@ -22,8 +22,18 @@ from analyzer.stack import Stack, stack_tasks
 
 MODES = frozenset({"step", "fused", "reference"})
 OPTIONS = frozenset(
-    {"solver", "regularization", "proximal", "solver_options", "mode", "fused", "task_weights"}
+    {
+        "solver",
+        "regularization",
+        "proximal",
+        "solver_options",
+        "mode",
+        "fused",
+        "task_weights",
+        "equality_slacks",
+    }
 )
+EQUALITY_SLACKS = frozenset({"keep", "eliminate"})
 
 
 def qp_failure(solver: str, node: QPNode, status: QPStatus) -> str:
@@ -90,6 +100,9 @@ class HQPController:
             QP called from Python, the readable path the others are tested against.
         fused: bool alias of ``mode`` (``fused = false`` is ``mode = "reference"``).
         task_weights: {task: weight > 0}, weight of a task's slack inside its level.
+        equality_slacks: ``"keep"`` (slack variables for every row) or ``"eliminate"``
+            (equality rows as a least-squares objective, fewer variables and rows); default
+            per solver, ``"eliminate"`` for DAQP only (measured, see :mod:`.solvers`).
 
     Each step reports ``qp_count`` (conic solves), the cumulative command after each level
     of ``new`` in ``level_commands`` (the solution of the QP that finishes that level), and
@@ -134,6 +147,15 @@ class HQPController:
             raise ValueError(f"option 'task_weights': expected a table, got {weights!r}")
         self.task_weights = tuple(
             sorted((str(k), _positive(f"task_weights.{k}", v)) for k, v in weights.items())
+        )
+        slacks = options.get("equality_slacks")
+        if slacks is not None and slacks not in EQUALITY_SLACKS:
+            raise ValueError(
+                f"option 'equality_slacks': expected one of {sorted(EQUALITY_SLACKS)}, "
+                f"got {slacks!r}"
+            )
+        self.eliminate_equality_slacks = (
+            spec.eliminate_equality_slacks if slacks is None else slacks == "eliminate"
         )
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
@@ -237,7 +259,7 @@ class HQPController:
             self.regularization,
             self.proximal,
             self.task_weights,
-            solver_spec(self.solver).eliminate_equality_slacks,
+            self.eliminate_equality_slacks,
         )
 
     def _metric(self, inp: StepInput) -> tuple[np.ndarray | None, np.ndarray | None]:

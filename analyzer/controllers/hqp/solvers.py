@@ -30,13 +30,15 @@ tests/test_hqp_solvers.py), which the registry's options encode:
 * Only qrqp and DAQP generate compilable C code (``codegen`` below); DAQP's needs the
   wheel's libdaqp at link time.
 * Equality rows as a least-squares objective instead of slack variables
-  (``eliminate_equality_slacks``, :meth:`.cascade.CascadeEngine._qp`): DAQP only. For DAQP
-  it halves the variables and rows of most QPs: the 7-DoF ID swap in generated C went
-  from 21 to 11 µs (7 QPs, scripts/bench.py), and its commands moved closer to qpOASES's
-  (1e-5 → 1e-9 on the bench windows). qpOASES with it missed the transition endpoints by
-  up to 1.4e-5 (the explicit AᵀA squares the conditioning and the damped last level
-  amplifies the error by 1/ε), and qrqp returned "success" 0.4 away from the scipy cascade
-  (tests/test_hqp_solvers.py), so both keep the slack form.
+  (``eliminate_equality_slacks``, controller option ``equality_slacks``,
+  :meth:`.cascade.CascadeEngine._qp`): the default for DAQP only. For DAQP it halves the
+  variables and rows of most QPs; results/BENCH.md times the generated-C step both ways
+  (rows "daqp" and "daqp (equality rows as slack variables)"), and DAQP's commands agree
+  with qpOASES's to ~5e-9 on its windows (1e-5 with slack variables and full references,
+  the BENCH.md of commit b905cab). qpOASES with it missed the transition endpoints by up
+  to 1.4e-5 (the explicit AᵀA squares the conditioning and the damped last level
+  amplifies the error by 1/ε), and qrqp returned "success" 0.4 away from the scipy
+  cascade of tests/test_hqp_solvers.py, so both keep the slack form by default.
 """
 
 from __future__ import annotations
