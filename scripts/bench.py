@@ -1095,19 +1095,23 @@ def render(results: Mapping[str, Any]) -> str:
         log = sum(c["log_time_s"] for c in whole["cases"])
         loop = sum(c["wall_time_s"] for c in whole["cases"])
         ctrl = sum(c["controller_s"] for c in whole["cases"])
-        post = s["wall_time_s"] - loop
+        jobs = int(s.get("jobs", 1))
+        budget = jobs * s["wall_time_s"]  # process-seconds of the run
         lines += [
             f"`analyzer reproduce` (every case, 2 kHz, logs and figures on), in a subprocess: "
             f"{run['wall_s']:.1f} s wall including start-up and compilation; its own summary: "
             f"{s['steps']} control steps in {s['wall_time_s']:.1f} s ({s['steps_per_s']:.0f} "
             f"steps/s). Peak RSS {run['maxrss_kib'] / 1024:.0f} MiB.",
             "",
-            f"Where the {s['wall_time_s']:.0f} s go (from each case's metrics.json): run loops "
-            f"{loop:.0f} s — controller {ctrl:.0f} s (mean step time × steps), logging "
-            f"{log:.0f} s (RunLogger.log_time_s: {100 * log / loop:.0f} % of the loops, "
-            f"{1e6 * log / s['steps']:.0f} µs per step), the rest {loop - ctrl - log:.0f} s (task "
-            f"evaluation, StepInput packing, integration, schedule) — then {post:.0f} s after "
-            "the loops: reading each MCAP back for metrics, figures and REPORT.md.",
+            f"Where the time goes (from each case's metrics.json, summed over the cases, which "
+            f"run in {jobs} processes: {budget:.0f} process-seconds in {s['wall_time_s']:.0f} s): "
+            f"run loops {loop:.0f} s — controller {ctrl:.0f} s (mean step time × steps), "
+            f"logging {log:.0f} s (RunLogger.log_time_s: {100 * log / loop:.0f} % of the loops, "
+            f"{1e6 * log / s['steps']:.0f} µs per step), the rest {loop - ctrl - log:.0f} s "
+            "(task evaluation, StepInput packing, integration, schedule); the other "
+            f"{budget - loop:.0f} process-seconds are start-up, preparing and compiling each "
+            "case, reading each MCAP back for metrics, figures and REPORT.md, and a process "
+            "idle while the other finishes.",
             "",
             "| case | steps | loop s | controller s | log s | median controller µs |",
             "|---|---|---|---|---|---|",
