@@ -364,6 +364,23 @@ _QPOASES_BANNER = (
 
 
 @contextlib.contextmanager
+def redirected_fd(fd: int, target: int) -> Iterator[None]:
+    """File descriptor ``fd`` points at ``target`` inside the block (native code included).
+
+    Python's buffered stdout is flushed on entry and exit so that nothing crosses over.
+    """
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    os.dup2(target, fd)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+@contextlib.contextmanager
 def native_stdout_filtered() -> Iterator[None]:
     """Capture what native code (qpOASES, CasADi) prints on file descriptor 1 during a run.
 
@@ -371,16 +388,11 @@ def native_stdout_filtered() -> Iterator[None]:
     and a run builds dozens; afterwards the banner is printed once and everything else the
     native code printed is passed through unchanged, so nothing is hidden.
     """
-    sys.stdout.flush()
-    saved = os.dup(1)
     with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 1)
         try:
-            yield
+            with redirected_fd(1, tmp.fileno()):
+                yield
         finally:
-            sys.stdout.flush()
-            os.dup2(saved, 1)
-            os.close(saved)
             tmp.seek(0)
             text = tmp.read().decode(errors="replace")
             lines = [ln for ln in text.splitlines() if ln.strip() not in _QPOASES_BANNER]

@@ -381,11 +381,11 @@ class StepRunner:
 
             return unsupported_result(self.nq, compiled)
         nodes = len(compiled.nodes)
-        failed = np.full(self.nq, np.nan)
         try:
             evaluator, extras = self._entry(compiled)
         except (RuntimeError, AnalyzerError) as exc:
-            return StepResult(failed, False, f"hqp: building the step Function: {_last(exc)}", 0)
+            status = f"hqp: building the step Function: {_last(exc)}"
+            return StepResult(np.full(self.nq, np.nan), False, status, 0)
         stderr = sys.stderr
         marks = (self._quiet.tell(), self._quiet_text.tell())
         try:
@@ -396,7 +396,8 @@ class StepRunner:
             for buffer, mark in zip((self._quiet, self._quiet_text), marks, strict=True):
                 buffer.seek(mark)  # drop the failing conic's dump, keep the rest
                 buffer.truncate()
-            return StepResult(failed, False, self._failure(compiled, exc), nodes)
+            status = self._failure(compiled, exc)
+            return StepResult(np.full(self.nq, np.nan), False, status, nodes)
         finally:
             os.dup2(self._stderr, 2)
             sys.stderr = stderr

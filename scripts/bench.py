@@ -19,7 +19,6 @@ last active set), β moving from 0 to 1 through every transition window.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import cProfile
 import io
 import json
@@ -795,18 +794,11 @@ def longest_case_rss() -> dict[str, Any]:
     return {"case": longest.name, "steps": longest.steps + 1, **run}
 
 
-@contextlib.contextmanager
 def stdout_to_stderr() -> Any:
     """Send file descriptor 1 to stderr (qpOASES prints its banner on stdout from C++)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    os.dup2(2, 1)
-    try:
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
+    from analyzer.simulation import redirected_fd
+
+    return redirected_fd(1, 2)
 
 
 def machine() -> dict[str, str]:

@@ -508,27 +508,18 @@ def test_truncated_file_is_read_best_effort(tmp_path):
 
 def test_errors_name_what_is_wrong(tmp_path):
     bad = (FakeVisual("nowhere", np.eye(4), "box", (1.0, 1.0, 1.0)),)
-    with pytest.raises(ModelError, match="nowhere"):
-        RunLogger(
-            tmp_path / "x.mcap",
-            case={},
-            environment={},
-            urdf_path=None,
-            link_names=LINKS,
-            link_poses=fake_poses,
-            visuals=bad,
-        )
     short = (FakeVisual("l1", np.eye(4), "cylinder", (0.1,)),)
-    with pytest.raises(ModelError, match="2 size numbers"):
-        RunLogger(
-            tmp_path / "x.mcap",
-            case={},
-            environment={},
-            urdf_path=None,
-            link_names=LINKS,
-            link_poses=fake_poses,
-            visuals=short,
-        )
+    for visuals, match in ((bad, "nowhere"), (short, "2 size numbers")):
+        with pytest.raises(ModelError, match=match):
+            RunLogger(
+                tmp_path / "x.mcap",
+                case={},
+                environment={},
+                urdf_path=None,
+                link_names=LINKS,
+                link_poses=fake_poses,
+                visuals=visuals,
+            )
     log = make_logger(tmp_path / "y.mcap", None)
     with pytest.raises(RuntimeError, match="outside"):
         log.event(0.0, "too early")
