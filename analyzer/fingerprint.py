@@ -1,0 +1,101 @@
+"""Fingerprints of runs: what must not move when the code around the numbers changes.
+
+A fingerprint holds, for one run, the command, the joint positions and every task's error
+at ``samples`` evenly spaced steps, and every metric of ``metrics.json`` that is not a
+time measurement (flattened with dots). :func:`compare` lists the entries of two
+fingerprints that differ by more than ``rtol`` relative to ``max(1, |a|, |b|)``.
+
+``tests/data/fingerprints.json`` holds the fingerprints of every shipped case, made with
+``python scripts/fingerprint.py``; ``tests/test_fingerprints.py`` runs every case and
+compares. A change that moves a shipped number on purpose regenerates the file and says
+why in its commit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+SAMPLES = 100
+# metric keys that hold wall-clock measurements or the machine, never compared
+TIMING_KEYS = ("timing", "time_s", "wall", "environment", "provenance")
+
+
+def flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested dicts/lists -> ``{"a.b[0].c": leaf}``."""
+    out: dict[str, Any] = {}
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            out.update(flatten(v, f"{prefix}[{i}]"))
+    else:
+        out[prefix] = obj
+    return out
+
+
+def _is_timing(key: str) -> bool:
+    return any(word in key for word in TIMING_KEYS)
+
+
+def _comparable_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Flattened metrics without time measurements (claims that quote a timing included)."""
+    claims = [
+        c
+        for c in metrics.get("paper_claims", [])
+        if not _is_timing(str(c.get("args", {}).get("path", "")))
+        and c.get("unit") not in ("s", "ms")
+    ]
+    flat = flatten({**metrics, "paper_claims": claims})
+    return {k: v for k, v in flat.items() if not _is_timing(k)}
+
+
+def fingerprint(run: Any, metrics: Mapping[str, Any], samples: int = SAMPLES) -> dict[str, Any]:
+    """The fingerprint of a run (a :class:`analyzer.log.RunData`-like record) and its metrics.
+
+    Args:
+        run: has ``t``, ``q``, ``command`` (K rows) and ``tasks`` (name -> ``.error``).
+        metrics: the run's metrics (``metrics.json``).
+        samples: number of sampled steps.
+    """
+    k = int(np.asarray(run.t).shape[0])
+    idx = np.unique(np.linspace(0, max(k - 1, 0), samples).round().astype(int)) if k else []
+    idx = np.asarray(idx, dtype=int)
+    return {
+        "steps": k,
+        "sampled_steps": idx.tolist(),
+        "command": np.asarray(run.command)[idx].tolist(),
+        "q": np.asarray(run.q)[idx].tolist(),
+        "task_errors": {n: np.asarray(s.error)[idx].tolist() for n, s in run.tasks.items()},
+        "metrics": _comparable_metrics(metrics),
+    }
+
+
+def _close(a: Any, b: Any, rtol: float) -> bool:
+    if (
+        isinstance(a, bool)
+        or isinstance(b, bool)
+        or not (isinstance(a, int | float) and isinstance(b, int | float))
+    ):
+        return a == b
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return a == b or (math.isnan(a) and math.isnan(b))
+    return abs(a - b) <= rtol * max(1.0, abs(a), abs(b))
+
+
+def compare(
+    expected: Mapping[str, Any], actual: Mapping[str, Any], rtol: float = 1e-9
+) -> list[str]:
+    """The differences between two fingerprints, one line each (empty when they agree)."""
+    a, b = flatten(dict(expected)), flatten(dict(actual))
+    diffs = []
+    for key in sorted(set(a) | set(b)):
+        if key not in a or key not in b:
+            diffs.append(f"{key}: {a.get(key, '<missing>')!r} -> {b.get(key, '<missing>')!r}")
+        elif not _close(a[key], b[key], rtol):
+            diffs.append(f"{key}: {a[key]!r} -> {b[key]!r}")
+    return diffs
