@@ -101,7 +101,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "report":
         return _cmd_report(args.mcaps, as_json=args.json)
     if args.command == "codegen":
-        from analyzer.codegen import codegen_main
+        from analyzer.export import codegen_main
 
         return codegen_main(list(args.args))
     raise AssertionError(args.command)
@@ -122,7 +122,7 @@ def _cmd_list() -> int:
 def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
     from analyzer.case import check_unique_names, load_case
     from analyzer.report import format_metrics_summary
-    from analyzer.simulation import prepare, run_prepared
+    from analyzer.run import prepare, run_prepared
 
     # validate every case (and build its compiled functions) before running any
     cases = [load_case(n) for n in names]
@@ -141,7 +141,7 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
 def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
     from analyzer.log import read_run
     from analyzer.report import compare_table, format_metrics_summary
-    from analyzer.simulation import run_metrics
+    from analyzer.run import run_metrics
 
     metrics = {}
     for path in mcaps:

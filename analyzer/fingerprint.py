@@ -90,12 +90,16 @@ def _close(a: Any, b: Any, rtol: float) -> bool:
 def compare(
     expected: Mapping[str, Any], actual: Mapping[str, Any], rtol: float = 1e-9
 ) -> list[str]:
-    """The differences between two fingerprints, one line each (empty when they agree)."""
+    """The differences between two fingerprints, one line each (empty when they agree).
+
+    Every entry of ``expected`` must be in ``actual`` with the same value; entries only in
+    ``actual`` (a metric added later) are not differences.
+    """
     a, b = flatten(dict(expected)), flatten(dict(actual))
     diffs = []
-    for key in sorted(set(a) | set(b)):
-        if key not in a or key not in b:
-            diffs.append(f"{key}: {a.get(key, '<missing>')!r} -> {b.get(key, '<missing>')!r}")
+    for key in sorted(a):
+        if key not in b:
+            diffs.append(f"{key}: {a[key]!r} -> <missing>")
         elif not _close(a[key], b[key], rtol):
             diffs.append(f"{key}: {a[key]!r} -> {b[key]!r}")
     return diffs

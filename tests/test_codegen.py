@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from analyzer import codegen
+from analyzer import codegen, export
 from analyzer.errors import AnalyzerError, ModelError, SolverError
 
 L1, L2 = 1.0, 0.7  # link lengths of the planar 2-link test arm, m
@@ -431,7 +431,7 @@ def test_model_package_matches_pinocchio(robot: str, tmp_path: Path) -> None:
     """`analyzer codegen ROBOT --out DIR` + make + ./example == Pinocchio (1e-9)."""
     path = urdf_or_skip(robot)
     out = tmp_path / robot
-    assert codegen.codegen_main([robot, "--out", str(out)]) == 0
+    assert export.codegen_main([robot, "--out", str(out)]) == 0
     make(out)
     frames = urdf_leaves(path)
     model = pin.buildModelFromUrdf(str(path))
@@ -450,13 +450,13 @@ def test_model_package_matches_pinocchio(robot: str, tmp_path: Path) -> None:
 
 def test_model_package_frames_option(tmp_path: Path) -> None:
     path = urdf_or_skip("planar3")
-    assert codegen.codegen_main([str(path), "--out", str(tmp_path), "--frames", "link1"]) == 0
+    assert export.codegen_main([str(path), "--out", str(tmp_path), "--frames", "link1"]) == 0
     header = (tmp_path / "planar3.h").read_text()
     for name in ("fk_link1", "jac_link1", "jdqd_link1", "mass_matrix", "bias_forces", "gravity"):
         assert f"int {name}(const casadi_real** arg" in header
     assert "fk_ee" not in header
     with pytest.raises(ModelError, match="nope"):
-        codegen.codegen_main(["planar3", "--out", str(tmp_path / "x"), "--frames", "nope"])
+        export.codegen_main(["planar3", "--out", str(tmp_path / "x"), "--frames", "nope"])
 
 
 def test_default_cache_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:

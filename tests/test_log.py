@@ -635,3 +635,28 @@ def test_not_an_mcap_file(tmp_path):
     p.write_bytes(b"not an mcap file at all")
     with pytest.raises(AnalyzerError, match="MCAP"):
         read_run(p)
+
+
+def test_meshes_that_resolve_locally_are_embedded(tmp_path, monkeypatch):
+    import base64
+
+    from analyzer.log.foxglove import resolve_mesh, visual_primitive
+
+    pkg = tmp_path / "ws" / "my_robot_description"
+    (pkg / "meshes").mkdir(parents=True)
+    (pkg / "urdf").mkdir()
+    (pkg / "meshes" / "base.stl").write_bytes(b"solid base\nendsolid base\n")
+    urdf_dir = pkg / "urdf"
+    ref = "package://my_robot_description/meshes/base.stl"
+    assert resolve_mesh(ref, urdf_dir) == pkg / "meshes" / "base.stl"  # a parent holds the package
+    assert resolve_mesh("../meshes/base.stl", urdf_dir).resolve() == pkg / "meshes" / "base.stl"
+    assert resolve_mesh("package://other/x.stl", urdf_dir) is None
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ws"))
+    assert resolve_mesh(ref, tmp_path / "elsewhere") == pkg / "meshes" / "base.stl"
+    kind, prim = visual_primitive(FakeVisual("l", np.eye(4), "mesh", (), mesh=ref), urdf_dir)
+    assert kind == "models" and prim["url"] == ref and prim["media_type"] == "model/stl"
+    assert base64.b64decode(prim["data"]) == (pkg / "meshes" / "base.stl").read_bytes()
+    _, missing = visual_primitive(
+        FakeVisual("l", np.eye(4), "mesh", (), mesh="package://other/x.stl"), urdf_dir
+    )
+    assert missing["data"] == "" and missing["url"] == "package://other/x.stl"

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analyzer import codegen
+from analyzer import export
 from analyzer.case import list_cases, load_case, parse_case
 from analyzer.errors import AnalyzerError, CaseError, SolverError
 from analyzer.log import read_run
-from analyzer.simulation import prepare, simulate
-from analyzer.step import (
+from analyzer.run import prepare, simulate_logged
+from analyzer.run.step import (
     StepFunction,
     StepRunner,
     evaluate_open_loop,
@@ -82,7 +82,7 @@ def test_step_input_is_what_the_run_loop_builds(tmp_path: Path) -> None:
     setup = prepare(compressed_case("planar_insertion_hqp", 0.05))
     recorder = Recorder(setup.controller)
     setup.controller = recorder
-    simulate(setup, tmp_path / "run.mcap", progress=False)
+    simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     assert len(recorder.inputs) == setup.case.steps + 1
     for inp in recorder.inputs[:: max(1, len(recorder.inputs) // 15)]:
         mine = step_input(setup, inp.t, inp.q, inp.dq)
@@ -130,7 +130,9 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
     runs = {}
     for mode in ("step", "reference"):
         path = tmp_path / f"{mode}.mcap"
-        result = simulate(prepare(case.with_controller_options(mode=mode)), path, progress=False)
+        result = simulate_logged(
+            prepare(case.with_controller_options(mode=mode)), path, progress=False
+        )
         assert result.failed_steps == 0
         runs[mode] = read_run(path)
     step, reference = runs["step"], runs["reference"]
@@ -149,7 +151,7 @@ def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
     setup = prepare(case)
     assert StepRunner.applies(setup)
     capfd.readouterr()
-    result = simulate(setup, tmp_path / "run.mcap", progress=False)
+    result = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     captured = capfd.readouterr()
     run = read_run(tmp_path / "run.mcap")
     assert result.failed_steps == case.steps + 1 == int(np.sum(~run.found))
@@ -236,7 +238,7 @@ def test_exported_step_builds_strict_and_prints_python_commands(
     name: str, solver: str, tmp_path: Path
 ) -> None:
     setup = prepare(compressed_case(name, 0.3))
-    folder = codegen.export_step_package(setup, tmp_path / "pkg", solver=solver)
+    folder = export.export_step_package(setup, tmp_path / "pkg", solver=solver)
     for file in ("main.c", "Makefile", "README.md", "schedule.bin", f"{name}_case.h"):
         assert (folder / file).is_file(), file
     lines = _run_example(folder)
@@ -262,22 +264,22 @@ def test_exported_step_builds_strict_and_prints_python_commands(
 
 def test_codegen_main_exports_a_case(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "step"
-    assert codegen.codegen_main(["planar_insertion_hqp", "--out", str(out), "--steps", "20"]) == 0
+    assert export.codegen_main(["planar_insertion_hqp", "--out", str(out), "--steps", "20"]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     header = (out / "planar_insertion_hqp_case.h").read_text()
     assert "#define STEP_NQ 3" in header and "res[1] command" in header
     raw = np.fromfile(out / "schedule.bin", dtype=np.float64)
     rows, width = int(raw[0]), int(raw[1])
-    assert raw.size == codegen.STEP_FILE_HEADER + rows * width
-    assert raw[codegen.STEP_FILE_HEADER :].reshape(rows, width)[:, 0].sum() == 20
+    assert raw.size == export.STEP_FILE_HEADER + rows * width
+    assert raw[export.STEP_FILE_HEADER :].reshape(rows, width)[:, 0].sum() == 20
 
 
 def test_case_argument_tells_cases_from_robots(tmp_path: Path) -> None:
-    assert codegen.case_argument("planar3") is None
-    assert codegen.case_argument(str(ROOT / "robots" / "panda.urdf")) is None
-    assert codegen.case_argument("planar_insertion_hqp") == ROOT / "cases/planar_insertion_hqp.toml"
-    assert codegen.case_argument(str(tmp_path / "x.toml")) == tmp_path / "x.toml"
-    assert codegen.case_argument("no_such_thing") is None
+    assert export.case_argument("planar3") is None
+    assert export.case_argument(str(ROOT / "robots" / "panda.urdf")) is None
+    assert export.case_argument("planar_insertion_hqp") == ROOT / "cases/planar_insertion_hqp.toml"
+    assert export.case_argument(str(tmp_path / "x.toml")) == tmp_path / "x.toml"
+    assert export.case_argument("no_such_thing") is None
 
 
 def test_export_refuses_a_plan_the_solver_cannot_solve(tmp_path: Path) -> None:
@@ -285,12 +287,12 @@ def test_export_refuses_a_plan_the_solver_cannot_solve(tmp_path: Path) -> None:
     level, whose dependent fixed rows stop DAQP; nothing may be written then."""
     setup = prepare(compressed_case("swap_three_tasks_hqp", 0.4))
     with pytest.raises(SolverError, match=r"daqp.*plan"):
-        codegen.export_step_package(setup, tmp_path / "x", solver="daqp")
+        export.export_step_package(setup, tmp_path / "x", solver="daqp")
     assert not (tmp_path / "x").exists()
 
 
 def test_qpoases_step_cannot_be_exported(tmp_path: Path) -> None:
     setup = prepare(compressed_case("planar_insertion_hqp", 0.05))
     with pytest.raises(SolverError, match="qpoases"):
-        codegen.export_step_package(setup, tmp_path / "x", solver="qpoases")
+        export.export_step_package(setup, tmp_path / "x", solver="qpoases")
     assert not (tmp_path / "x").exists()

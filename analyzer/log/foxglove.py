@@ -12,9 +12,12 @@ attributes: box ``(x, y, z)`` edge lengths (m), cylinder ``(radius, length)`` (m
 
 from __future__ import annotations
 
+import base64
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Protocol
+from urllib.parse import unquote, urlparse
 
 import numpy as np
 
@@ -210,11 +213,40 @@ def mesh_url(mesh: str, base_dir: Path | None) -> str:
     return p.resolve().as_uri()
 
 
-def model(pose: Mapping[str, Any], url: str, scale=(1.0, 1.0, 1.0), rgba=None) -> dict[str, Any]:
-    """``foxglove.ModelPrimitive`` referencing a mesh by URL (no embedded data).
+def resolve_mesh(mesh: str, base_dir: Path | None) -> Path | None:
+    """The local file of a URDF mesh reference, or None when it does not resolve here.
 
-    ``override_color`` is true only when a color is given (URDF material), so meshes
-    keep their own colors otherwise.
+    ``package://PKG/rest`` is looked up as ``PKG/rest`` in the URDF's folder and each of
+    its parents, then in each folder of ``ROS_PACKAGE_PATH`` (as ``<dir>/PKG/rest`` and,
+    when ``<dir>`` is the package itself, ``<dir>/rest``); ``file://`` URLs and plain
+    paths (relative to the URDF's folder) are used as they are.
+    """
+    if mesh.startswith("package://"):
+        package, _, rest = mesh[len("package://") :].partition("/")
+        roots = [] if base_dir is None else [Path(base_dir), *Path(base_dir).resolve().parents]
+        candidates = [root / package / rest for root in roots]
+        for d in filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)):
+            candidates += [Path(d) / package / rest]
+            if Path(d).name == package:
+                candidates.append(Path(d) / rest)
+    elif mesh.startswith("file://"):
+        candidates = [Path(unquote(urlparse(mesh).path))]
+    elif "://" in mesh:
+        return None
+    else:
+        p = Path(mesh)
+        candidates = [p if p.is_absolute() or base_dir is None else Path(base_dir) / p]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def model(
+    pose: Mapping[str, Any], url: str, scale=(1.0, 1.0, 1.0), rgba=None, data: bytes = b""
+) -> dict[str, Any]:
+    """``foxglove.ModelPrimitive`` of a mesh: its bytes embedded when given, else by URL.
+
+    ``data`` is base64 in the JSON encoding of the ``bytes`` field; Foxglove uses it and
+    ignores ``url`` when it is not empty. ``override_color`` is true only when a color is
+    given (URDF material), so meshes keep their own colors otherwise.
     """
     suffix = Path(url.split("?")[0]).suffix.lower()
     return {
@@ -224,7 +256,7 @@ def model(pose: Mapping[str, Any], url: str, scale=(1.0, 1.0, 1.0), rgba=None) -
         "override_color": rgba is not None,
         "url": url,
         "media_type": MESH_MEDIA_TYPES.get(suffix, ""),
-        "data": "",
+        "data": base64.b64encode(data).decode() if data else "",
     }
 
 
@@ -253,7 +285,9 @@ def visual_primitive(v: VisualLike, base_dir: Path | None) -> tuple[str, dict[st
         if not v.mesh:
             raise ModelError(None, f"visual of link '{v.link}'", "a mesh file name")
         scale = size if len(size) == 3 else (1.0, 1.0, 1.0)
-        return "models", model(pose, mesh_url(v.mesh, base_dir), scale, v.rgba)
+        local = resolve_mesh(v.mesh, base_dir)
+        data = local.read_bytes() if local is not None else b""
+        return "models", model(pose, mesh_url(v.mesh, base_dir), scale, v.rgba, data)
     raise ModelError(
         None, f"visual of link '{v.link}'", f"geometry box|cylinder|sphere|mesh, got {v.geometry!r}"
     )

@@ -1,26 +1,33 @@
-"""``run.mcap`` writer: JSON messages, zstd chunks, an index, crash-safe.
+"""``run.mcap`` writer on the Foxglove SDK: JSON messages, zstd chunks, an index.
 
 Log and publish times of every message are the simulated time in ns from the start of
 the run. Topics and schemas: :data:`analyzer.log.schemas.TOPICS`.
 
 Decisions:
 
-* **Batching, no writer thread.** Messages are JSON-encoded in :meth:`RunLogger.step` and
-  kept in a batch that is handed to the MCAP writer (which compresses a ~1 MiB zstd chunk
-  at a time) once the batch holds about one chunk of data. A writer thread would compete
-  with the controller for the GIL (JSON encoding and MCAP record building are Python
-  code) and inflate the measured step times; batching keeps all logging work between
-  steps, on the caller's thread, measured in :attr:`RunLogger.log_time_s`.
-* **Crash safety.** The messages of one step enter the batch together (one list
-  extension), so the file holds only complete steps. While the batch is written and the
-  file finished, SIGINT is deferred (re-raised right after) so a Ctrl-C cannot leave the
-  MCAP writer half-way through a record. ``__exit__`` always finishes the file (data end,
-  summary, index, footer) and never swallows the exception.
+* **The SDK's MCAP writer** (``foxglove-sdk``: Rust, zstd chunks, chunk and message
+  indexes, summary) with one :class:`foxglove.Context` per log, so channels of two logs in
+  one process never mix. Every topic keeps the JSON schema it had (the ``analyzer.*``
+  topics, and the ``foxglove.*`` types written as JSON against their published
+  definitions), so the reader, Foxglove's Plot panel and the shipped layout read it as
+  before.
+* **Encoding here, from arrays.** The run loop records steps in a columnar
+  :class:`analyzer.run.record.RunRecord` and hands them over in batches
+  (:meth:`RunLogger.write_steps`): each message is encoded by orjson (numpy arrays
+  natively, about 1 µs) and logged as bytes, which the SDK takes in about 8 µs against
+  about 30 µs for ``json.dumps`` + the pure-Python ``mcap`` writer (measured). All
+  logging work happens between steps, on the caller's thread, measured in
+  :attr:`RunLogger.log_time_s`.
+* **Crash safety.** Finished chunks are on disk; steps are handed over whole, so the file
+  holds only complete steps. While the file is finished SIGINT is deferred (re-raised
+  right after) so a Ctrl-C cannot leave it half-way through a record. ``__exit__`` always
+  finishes the file (summary, index, footer) and never swallows the exception.
 * **Non-finite numbers.** JSON has no NaN/inf and Foxglove cannot parse them: they are
-  written as ``null`` and :meth:`RunLogger.step` returns False (the runner flags the step);
-  the sanitised field paths are in :attr:`RunLogger.last_sanitised`. ``None`` given by the
-  runner (e.g. a truncated residual the controller cannot provide) is a plain ``null``,
-  not a failure.
+  written as ``null``. :meth:`RunLogger.step` returns False when it had to (the field
+  paths are in :attr:`RunLogger.last_sanitised`); the run loop checks its record itself
+  (:meth:`~analyzer.run.record.RunRecord.step_finite`) and flags the step. ``None``
+  given by the runner (e.g. a truncated residual the controller cannot provide) is a
+  plain ``null``, not a failure.
 * **Metadata values.** ``analyzer.case`` stores every value as a string: non-strings as
   JSON; a string is stored as is unless it would itself parse as JSON (``"123"``,
   ``"true"``), in which case it is stored JSON-quoted, so the reader's rule "JSON-decode
@@ -40,11 +47,11 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
+import foxglove as fg
 import numpy as np
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
+import orjson
 
 from analyzer.errors import ModelError
 from analyzer.log import foxglove
@@ -197,14 +204,20 @@ def _sigint_deferred() -> Iterator[None]:
 
 
 class RunLogger:
-    """Writes one run to ``run.mcap``; use as a context manager.
+    """Writes one run to ``run.mcap`` through the Foxglove SDK; use as a context manager.
 
     Example::
 
         with RunLogger(path, case=meta, environment=None, urdf_path=urdf,
                        link_names=links, link_poses=poses, visuals=visuals) as log:
             for k in ...:
-                ok = log.step(t=t, q=q, ...)
+                ok = log.step(t=t, q=q, ...)        # one step from its numbers, or
+            log.write_steps(record, start, stop)    # steps of a columnar RunRecord
+
+    The MCAP writer is the SDK's (Rust, zstd chunks, indexed summary); each topic is an
+    SDK channel of this logger's own :class:`foxglove.Context`, so two loggers in one
+    process never share a channel. Messages are JSON encoded here (orjson, about 1 µs a
+    message, numpy arrays natively; NaN/inf become ``null``) and handed over as bytes.
 
     Attributes:
         path: the MCAP file.
@@ -245,11 +258,9 @@ class RunLogger:
         self._tf_period_ns = round(1e9 / tf_rate_hz)
         self._next_tf_ns = 0
         self._chunk_size = int(chunk_size)
-        self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
-        self._batch: list[tuple[int, int, bytes]] = []
-        self._batch_bytes = 0
+        self._writer: Any = None
+        self._context: Any = None
+        self._channels: dict[str, Any] = {}
         self._closed = False
         self.log_time_s = 0.0
         self.last_sanitised: tuple[str, ...] = ()
@@ -261,89 +272,75 @@ class RunLogger:
         if self._writer is not None or self._closed:
             raise RuntimeError(f"{self.path}: a RunLogger can be entered only once")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        urdf = self._read_urdf()
+        context = self._context = fg.Context()  # channels close when it is collected
+        self._channels = {
+            key: fg.Channel(
+                topic.topic,
+                schema=fg.Schema(
+                    name=topic.schema_name, encoding="jsonschema", data=topic.schema_json.encode()
+                ),
+                message_encoding="json",
+                context=context,
+            )
+            for key, topic in TOPICS.items()
+        }
+        options = fg.mcap.MCAPWriteOptions(
+            compression=fg.mcap.MCAPCompression.Zstd, chunk_size=self._chunk_size, profile=""
+        )
         try:
-            self._start()
-        except BaseException:
-            self._file.close()
-            raise
+            self._writer = fg.open_mcap(
+                str(self.path), allow_overwrite=True, context=context, writer_options=options
+            )
+        except Exception as exc:  # the SDK raises its own error types for I/O failures
+            raise OSError(f"cannot write {self.path}: {exc}") from None
+        w = self._writer
+        w.write_metadata(CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()})
+        env = environment_info() if self._environment is None else self._environment
+        w.write_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
+        if urdf is not None:
+            w.attach(
+                log_time=0,
+                create_time=0,
+                name=self._urdf_path.name,
+                media_type="application/xml",
+                data=urdf,
+            )
+        scene, _ = encode(foxglove.scene_update_msg(self._entities), "scene")
+        self._channels["scene"].log(scene, log_time=0)
         self.log_time_s += time.perf_counter() - t0
         return self
 
-    def _start(self) -> None:
-        w = Writer(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
-        w.start(profile="", library="analyzer")
-        for key, topic in TOPICS.items():
-            sid = w.register_schema(
-                name=topic.schema_name,
-                encoding=SchemaEncoding.JSONSchema,
-                data=topic.schema_json.encode(),
-            )
-            self._channels[key] = w.register_channel(
-                topic=topic.topic, message_encoding=MessageEncoding.JSON, schema_id=sid
-            )
-        w.add_metadata(CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()})
-        env = environment_info() if self._environment is None else self._environment
-        w.add_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
-        if self._urdf_path is not None:
-            try:
-                data = self._urdf_path.read_bytes()
-            except OSError as exc:
-                raise ModelError(self._urdf_path, "URDF file", f"a readable file ({exc})") from None
-            w.add_attachment(
-                create_time=0,
-                log_time=0,
-                name=self._urdf_path.name,
-                media_type="application/xml",
-                data=data,
-            )
-        self._writer = w
-        scene, _ = encode(foxglove.scene_update_msg(self._entities), "scene")
-        self._batch.append((self._channels["scene"], 0, scene))
-        self._flush()
+    def _read_urdf(self) -> bytes | None:
+        if self._urdf_path is None:
+            return None
+        try:
+            return self._urdf_path.read_bytes()
+        except OSError as exc:
+            raise ModelError(self._urdf_path, "URDF file", f"a readable file ({exc})") from None
 
     def __exit__(self, *exc: Any) -> bool:
-        """Finish the file (remaining batch, summary, index) and let any exception through."""
+        """Finish the file (summary, index) and let any exception through."""
         t0 = time.perf_counter()
         self.close()
         self.log_time_s += time.perf_counter() - t0
         return False
 
     def close(self) -> None:
-        """Write what is batched and finish the file (idempotent)."""
-        if self._closed or self._file is None:
+        """Finish the file (idempotent)."""
+        if self._closed or self._writer is None:
             self._closed = True
             return
         self._closed = True
         with _sigint_deferred():
-            try:
-                if self._writer is not None:
-                    self._write_batch()
-                    self._writer.finish()
-            finally:
-                self._file.close()
+            for channel in self._channels.values():
+                channel.close()
+            self._writer.close()
 
     # ------------------------------------------------------------------ writing
-    def _write_batch(self) -> None:
-        w = self._writer
-        for channel, ns, data in self._batch:
-            w.add_message(channel_id=channel, log_time=ns, data=data, publish_time=ns)
-        self._batch = []
-        self._batch_bytes = 0
-
-    def _flush(self) -> None:
-        with _sigint_deferred():
-            self._write_batch()
-
     def _check_open(self) -> None:
         if self._writer is None or self._closed:
             raise RuntimeError(f"{self.path}: log outside the 'with RunLogger(...)' block")
-
-    def _add(self, messages: list[tuple[int, int, bytes]]) -> None:
-        self._batch.extend(messages)
-        self._batch_bytes += sum(len(m[2]) for m in messages)
-        if self._batch_bytes >= self._chunk_size:
-            self._flush()
 
     def _tf_due(self, ns: int) -> bool:
         """True at most once per tf period of simulated time (the first step always)."""
@@ -351,6 +348,9 @@ class RunLogger:
             return False
         self._next_tf_ns = ns + self._tf_period_ns
         return True
+
+    def _log(self, key: str, data: bytes, ns: int) -> None:
+        self._channels[key].log(data, log_time=ns)
 
     def step(
         self,
@@ -391,48 +391,71 @@ class RunLogger:
         t0 = time.perf_counter()
         self._check_open()
         ns = to_ns(t)
-        stamp = foxglove.time_msg(ns)
-        t = float(t)
         task_list = [_task_record(task, i) for i, task in enumerate(tasks)]
-        state = {
-            "timestamp": stamp,
-            "t": t,
-            "q": np.asarray(q, dtype=float).ravel().tolist(),
-            "dq": np.asarray(dq, dtype=float).ravel().tolist(),
-            "command": np.asarray(command, dtype=float).ravel().tolist(),
-            "level": str(level),
-        }
-        tasks_msg = {
-            "timestamp": stamp,
-            "t": t,
-            "tasks": task_list,
-            "stack": [[str(n) for n in lv] for lv in stack],
-        }
-        solver = {
-            "timestamp": stamp,
-            "t": t,
-            "step_time_s": float(step_time_s),
-            "qp_count": int(qp_count),
-            "status": str(status),
-            "found": bool(found),
-        }
+        messages = step_messages(
+            ns,
+            float(t),
+            np.asarray(q, dtype=float).ravel(),
+            np.asarray(dq, dtype=float).ravel(),
+            np.asarray(command, dtype=float).ravel(),
+            str(level),
+            task_list,
+            [[str(n) for n in lv] for lv in stack],
+            float(step_time_s),
+            int(qp_count),
+            str(status),
+            bool(found),
+        )
         bad: list[str] = []
-        out = []
-        for key, msg in (("state", state), ("tasks", tasks_msg), ("solver", solver)):
+        for key, msg in messages:
             data, b = encode(msg, key)
             bad += b
-            out.append((self._channels[key], ns, data))
-        if self._tf_due(ns):
-            q_arr = np.asarray(q, dtype=float)
-            poses = self._link_poses(q_arr)
-            data, b = encode(foxglove.frame_transforms_msg(ns, poses, self._links), "tf")
-            bad += b
-            out.append((self._channels["tf"], ns, data))
-        self._add(out)
+            self._log(key, data, ns)
+        bad += self._write_tf(ns, np.asarray(q, dtype=float))
         self.steps += 1
         self.last_sanitised = tuple(bad)
         self.log_time_s += time.perf_counter() - t0
         return not bad
+
+    def _write_tf(self, ns: int, q: np.ndarray) -> list[str]:
+        """Log /tf at ``ns`` when due; the sanitised paths."""
+        if not self._tf_due(ns):
+            return []
+        poses = self._link_poses(q)
+        data, bad = encode(foxglove.frame_transforms_msg(ns, poses, self._links), "tf")
+        self._log("tf", data, ns)
+        return bad
+
+    def write_steps(self, record: Any, start: int, stop: int) -> None:
+        """Log steps ``start .. stop - 1`` of a columnar record (state, tasks, solver, /tf).
+
+        The record (:class:`analyzer.run.record.RunRecord`) has already flagged steps with
+        non-finite numbers (they are written as ``null``).
+        """
+        t0 = time.perf_counter()
+        self._check_open()
+        dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
+        level = record.level
+        for k in range(start, stop):
+            ns = record.ns[k]
+            for key, msg in step_messages(
+                ns,
+                float(record.t[k]),
+                record.q[k],
+                record.dq[k],
+                record.command[k],
+                level,
+                record.task_messages(k),
+                record.stack_lists[k],
+                float(record.step_time_s[k]),
+                int(record.qp_count[k]),
+                record.status[k],
+                bool(record.found[k]),
+            ):
+                self._log(key, dumps(msg, option=opt), ns)
+            self._write_tf(ns, record.q[k])
+        self.steps += stop - start
+        self.log_time_s += time.perf_counter() - t0
 
     def event(self, t: float, message: str, *, level: str = "INFO", name: str = "schedule") -> None:
         """Log one ``foxglove.Log`` message on ``/analyzer/events``.
@@ -460,8 +483,45 @@ class RunLogger:
             "line": 0,
         }
         data, _ = encode(msg, "event")
-        self._add([(self._channels["events"], ns, data)])
+        self._log("events", data, ns)
         self.log_time_s += time.perf_counter() - t0
+
+
+def step_messages(
+    ns: int,
+    t: float,
+    q: Any,
+    dq: Any,
+    command: Any,
+    level: str,
+    tasks: list[dict[str, Any]],
+    stack: list[list[str]],
+    step_time_s: float,
+    qp_count: int,
+    status: str,
+    found: bool,
+) -> tuple[tuple[str, dict[str, Any]], ...]:
+    """The ``state``, ``tasks`` and ``solver`` messages of one step (schemas in
+    :mod:`analyzer.log.schemas`); arrays may be numpy (encoded by orjson or :func:`encode`)."""
+    stamp = foxglove.time_msg(ns)
+    return (
+        (
+            "state",
+            {"timestamp": stamp, "t": t, "q": q, "dq": dq, "command": command, "level": level},
+        ),
+        ("tasks", {"timestamp": stamp, "t": t, "tasks": tasks, "stack": stack}),
+        (
+            "solver",
+            {
+                "timestamp": stamp,
+                "t": t,
+                "step_time_s": step_time_s,
+                "qp_count": qp_count,
+                "status": status,
+                "found": found,
+            },
+        ),
+    )
 
 
 def _task_record(task: Mapping[str, Any], index: int) -> dict[str, Any]:

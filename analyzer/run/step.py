@@ -14,7 +14,7 @@ controller by default (:class:`StepRunner`, controller option ``mode = "step"``)
 τ = M u + h; ``weights`` are the plan's weights in ``Plan.weights`` order (β, then one
 activation per partial state-driven task). Called through the buffer API it costs one
 call per step; with qrqp or DAQP it is also generated to C
-(:func:`analyzer.codegen.export_step_package`, ``analyzer codegen CASE``), model evaluation
+(:func:`analyzer.export.export_step_package`, ``analyzer codegen CASE``), model evaluation
 included.
 
 What is not inside the Function, and why:
@@ -51,7 +51,14 @@ import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
 from analyzer.errors import AnalyzerError
-from analyzer.simulation import CompiledEvaluator, Setup, _build_task_function, _expand, _task_rows
+from analyzer.run.evaluator import CompiledEvaluator
+from analyzer.run.setup import (
+    Setup,
+    build_task_function,
+    expand_stack,
+    task_parameters,
+    task_rows,
+)
 from analyzer.stack import Stack
 
 STEP_INPUTS: tuple[str, ...] = ("q", "dq", "p", "weights")
@@ -71,12 +78,6 @@ STEP_OUTPUTS: tuple[str, ...] = (
 # --------------------------------------------------------------------------- step inputs
 
 
-def task_parameters(setup: Setup, t: float) -> np.ndarray:
-    """The parameter vector p of the case's task Function at time ``t`` (s)."""
-    parts = [setup.tasks[lay.name].parameters(t, setup.x0[lay.name]) for lay in setup.layouts]
-    return np.concatenate(parts) if parts else np.zeros(0)
-
-
 def step_input(
     setup: Setup,
     t: float,
@@ -88,7 +89,7 @@ def step_input(
     """The step input of the run loop at time ``t`` (s) and state ``(q, dq)``.
 
     Args:
-        setup: a prepared case (:func:`analyzer.simulation.prepare`).
+        setup: a prepared case (:func:`analyzer.run.prepare`).
         t: time in s (targets and, unless ``stacks`` is given, the schedule state).
         q, dq: joint positions and velocities.
         stacks: ``(old, new, beta)`` to use instead of the schedule's state at ``t``
@@ -99,7 +100,7 @@ def step_input(
     """
     q, dq = np.asarray(q, float), np.asarray(dq, float)
     out = setup.task_eval(q, dq, task_parameters(setup, t))
-    rows, activation = _task_rows(setup, out[0], out[1], out[2], out[6])
+    rows, activation = task_rows(setup, out[0], out[1], out[2], out[6])
     if stacks is None:
         state = setup.schedule.state(t)
         stacks = (state.old, state.new, state.beta)
@@ -110,8 +111,8 @@ def step_input(
         q=q.copy(),
         dq=dq.copy(),
         tasks=rows,
-        old=_expand(old, setup.split),
-        new=_expand(new, setup.split),
+        old=expand_stack(old, setup.split),
+        new=expand_stack(new, setup.split),
         beta=float(beta),
         activation=activation,
         mass_matrix=out[7].copy() if dynamic else None,
@@ -158,7 +159,7 @@ def plan_of(controller: Any, inp: StepInput) -> tuple[Any, np.ndarray]:
 
 def symbolic_task_function(setup: Setup) -> ca.Function:
     """The case's task Function as SX (not the compiled library the run loop calls)."""
-    evaluator, _, _ = _build_task_function(setup.case, setup.model, setup.tasks, False)
+    evaluator, _, _ = build_task_function(setup.case, setup.model, setup.tasks, False)
     return evaluator.function
 
 
@@ -186,7 +187,7 @@ class StepFunction:
 
     ``function(q, dq, p, weights)`` returns :data:`STEP_OUTPUTS` (module docstring). The
     task rows are scaled by ``sqrt(weight)`` of their task, as the run loop does
-    (:func:`analyzer.simulation._task_rows`), and handed to the plan's fused cascade in
+    (:func:`analyzer.run.setup.task_rows`), and handed to the plan's fused cascade in
     the plan's task order; at the velocity level the cascade's mass/bias inputs are zeros
     (unused). ``node_u`` stacks every QP's solution u in solve order (QP k at entries
     ``k nq ... (k + 1) nq - 1``).

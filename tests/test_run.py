@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from analyzer.case import parse_case
 from analyzer.controllers import CONTROLLERS, StepResult
 from analyzer.errors import CaseError
-from analyzer.simulation import prepare, run_case, simulate
+from analyzer.run import prepare, run_case, simulate_logged
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,8 +92,8 @@ def test_task_messages_match_the_model(planar_run):
 
 def test_codegen_and_interpreted_give_the_same_run(tmp_path):
     case = short_case("planar_insertion_idv", duration=0.05)
-    a = simulate(prepare(case, codegen=True), tmp_path / "a" / "run.mcap", progress=False)
-    b = simulate(prepare(case, codegen=False), tmp_path / "b" / "run.mcap", progress=False)
+    a = simulate_logged(prepare(case, codegen=True), tmp_path / "a" / "run.mcap", progress=False)
+    b = simulate_logged(prepare(case, codegen=False), tmp_path / "b" / "run.mcap", progress=False)
     qa = [m["q"] for _, m in messages(a.mcap)["/analyzer/state"]]
     qb = [m["q"] for _, m in messages(b.mcap)["/analyzer/state"]]
     assert np.allclose(qa, qb, atol=1e-12, rtol=0)
@@ -165,7 +165,7 @@ def test_crash_leaves_a_readable_mcap(failing, tmp_path):
         controller_options={"fail_from": 7, "crash": True},
     )
     with pytest.raises(RuntimeError, match="crashed"):
-        simulate(prepare(case), tmp_path / "run.mcap", progress=False)
+        simulate_logged(prepare(case), tmp_path / "run.mcap", progress=False)
     msgs = messages(tmp_path / "run.mcap")
     assert len(msgs["/analyzer/state"]) == 7
     with open(tmp_path / "run.mcap", "rb") as f:
@@ -215,7 +215,7 @@ def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
 
     poisoned.function = evaluate.function  # what the step path composes (unpoisoned)
     setup.task_eval = poisoned
-    res = simulate(setup, tmp_path / "run.mcap", progress=False)
+    res = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
     assert all(m["found"] for m in solver[:3])
     assert all(not m["found"] and "non-finite rows of task 'ee'" in m["status"] for m in solver[3:])

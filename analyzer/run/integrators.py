@@ -1,0 +1,40 @@
+"""Integrators of the closed loop: one control period with the command held (zero-order hold)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def integrate(setup: Any, q, dq, u, cmd, dt):
+    """Advance the state one period (zero-order hold of the command)."""
+    case = setup.case
+    if case.level == "velocity":
+        return q + dt * u, u.copy()
+    if case.level == "torque" and case.integrator == "rk4":
+        return rk4_torque(setup, q, dq, cmd, dt)
+    if case.level == "torque":
+        M, h = setup.dynamics(q, dq)
+        u = np.linalg.solve(M, cmd - h)  # forward dynamics with the symbolic M, h
+    if case.integrator == "euler":
+        return q + dt * dq, dq + dt * u
+    if case.integrator == "rk4":  # exact for a constant acceleration
+        return q + dt * dq + 0.5 * dt * dt * u, dq + dt * u
+    dq_next = dq + dt * u  # semi-implicit (symplectic) Euler
+    return q + dt * dq_next, dq_next
+
+
+def rk4_torque(setup: Any, q, dq, tau, dt):
+    def f(qq, vv):
+        M, h = setup.dynamics(qq, vv)
+        return vv, np.linalg.solve(M, tau - h)
+
+    k1q, k1v = f(q, dq)
+    k2q, k2v = f(q + 0.5 * dt * k1q, dq + 0.5 * dt * k1v)
+    k3q, k3v = f(q + 0.5 * dt * k2q, dq + 0.5 * dt * k2v)
+    k4q, k4v = f(q + dt * k3q, dq + dt * k3v)
+    return (
+        q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q),
+        dq + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v),
+    )

@@ -1,0 +1,581 @@
+"""The closed loop: schedule -> task rows -> controller step -> record -> integrator.
+
+Per step k (t_k = k dt), with q_k, dq_k the state:
+
+1. targets -> parameter vector p_k; one call of the compiled task Function gives every
+   task's rows (A, lower, upper), values and activation signals, and M, h at the
+   acceleration/torque levels;
+2. the controller is called once (timed alone with ``perf_counter_ns``). For the HQP
+   controller in its default mode ``"step"`` that call is
+   :class:`analyzer.run.step.StepRunner`: ONE Function per plan with the task model
+   inside, built on a plan's first use (that step's time includes the build); other
+   controllers and modes get the rows of step 1;
+3. a failed or non-finite step is flagged, counted and replaced by the documented
+   fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
+   ends after recording the step);
+4. the step is stored in the columnar :class:`~analyzer.run.record.RunRecord` (residuals
+   of every task for the priority-violation metric computed for all rows at once), and
+   the state integrated (:mod:`analyzer.run.integrators`).
+
+Every :data:`LOG_BATCH` steps the recorded steps are written to the MCAP
+(:meth:`analyzer.log.RunLogger.write_steps`); the metrics and figures are computed from
+the record, the file is never read back.
+
+Stops: SIGINT and SIGTERM end the loop after the current step; the run is recorded up to
+there, an ERROR event names the signal and the time, the log is finished (indexed), and
+:class:`RunInterrupted` is raised for the caller (the CLI exits with 128 + the signal).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analyzer.controllers import StepInput, StepResult
+from analyzer.errors import AnalyzerError
+from analyzer.log.reader import LoggedEvent
+from analyzer.run.integrators import integrate
+from analyzer.run.record import RunRecord
+from analyzer.run.setup import Setup, expand_stack, task_parameters, task_rows
+from analyzer.schedule import TIME_TOLERANCE
+from analyzer.stack import Stack, level_of, schedule_activation
+
+LOG_BATCH = 512
+"""Steps recorded between two writes of the MCAP (a killed run loses at most these)."""
+
+
+class RunInterrupted(AnalyzerError):  # noqa: N818 (a stop, not an error)
+    """A run stopped by a signal after recording its last finished step.
+
+    Attributes:
+        signum: the signal number (``signal.SIGINT`` or ``signal.SIGTERM``).
+        t: simulated time in s of the last recorded step.
+        result: the :class:`RunResult` of the part that ran (when it was finished).
+    """
+
+    def __init__(self, signum: int, t: float, result: Any = None) -> None:
+        self.signum, self.t, self.result = int(signum), float(t), result
+        super().__init__(f"stopped by {signal.Signals(signum).name} at t = {t:g} s")
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a finished (or stopped) run produced.
+
+    Attributes:
+        name: the case name.
+        out_dir: the run folder (None for a run in memory).
+        mcap: the log file (None when no log was written).
+        steps: steps recorded.
+        failed_steps: steps flagged as failed.
+        wall_time_s: wall time of the loop in s.
+        log_time_s: part of it spent writing the log, in s.
+        stopped_early: ``on_failure = "stop"`` or a signal ended the run.
+        run: the recorded run (:class:`analyzer.log.RunData`).
+        metrics: the run's metrics (``metrics.json``), when computed.
+        figures: the PNG files written.
+        stop_reason: why the run ended before its end ("" when it did not).
+    """
+
+    name: str
+    out_dir: Path | None
+    mcap: Path | None
+    steps: int
+    failed_steps: int
+    wall_time_s: float
+    log_time_s: float
+    stopped_early: bool
+    run: Any = None
+    metrics: Mapping[str, Any] | None = None
+    figures: tuple[Path, ...] = ()
+    stop_reason: str = ""
+
+    @property
+    def steps_per_s(self) -> float:
+        """Simulated steps per wall-clock second."""
+        return self.steps / self.wall_time_s if self.wall_time_s > 0 else float("nan")
+
+
+def logged_activation(
+    name: str,
+    old: Stack,
+    new: Stack,
+    beta: float,
+    activation: Mapping[str, float],
+    transition: str,
+) -> float:
+    """The activation of a task as the controller applies it, for the log.
+
+    Continuous transitions: the schedule activation (beta when inserted, 1 - beta when
+    removed) times the state-driven one. ``transition = "abrupt"``: what an abrupt
+    controller does — a task of the new stack is fully active from the event on, and a
+    state-driven task is fully active as soon as its activation is > 0 (Lee 2012
+    eq. (33)) — so the log shows the 0/1 switching that makes abrupt runs chatter.
+    """
+    h_state = activation.get(name, 1.0)
+    if transition == "abrupt":
+        in_new = any(name in level for level in new)
+        return 1.0 if in_new and h_state > 0.0 else 0.0
+    return schedule_activation(name, old, new, beta) * h_state
+
+
+# ------------------------------------------------------------------ native output
+
+
+_QPOASES_BANNER = (
+    "qpOASES -- An Implementation of the Online Active Set Strategy.",
+    "Copyright (C) 2007-2015 by Hans Joachim Ferreau, Andreas Potschka,",
+    "Christian Kirches et al. All rights reserved.",
+    "qpOASES is distributed under the terms of the",
+    "GNU Lesser General Public License 2.1 in the hope that it will be",
+    "useful, but WITHOUT ANY WARRANTY; without even the implied warranty",
+    "of MERCHANTABILITY or FITNESS FOR A PARTICULAR PURPOSE.",
+    "See the GNU Lesser General Public License for more details.",
+)
+QPOASES_NOTICE = "qpOASES (LGPL-2.1), Ferreau, Potschka, Kirches et al. 2007-2015"
+"""The licence notice of qpOASES, kept in the log's environment record and the README."""
+
+
+@contextlib.contextmanager
+def redirected_fd(fd: int, target: int) -> Iterator[None]:
+    """File descriptor ``fd`` points at ``target`` inside the block (native code included).
+
+    Python's buffered stdout is flushed on entry and exit so that nothing crosses over.
+    """
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    os.dup2(target, fd)
+    try:
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+@contextlib.contextmanager
+def native_stdout_filtered() -> Iterator[None]:
+    """Capture what native code (qpOASES, CasADi) prints on file descriptor 1 during a run.
+
+    qpOASES prints its LGPL licence banner on the first solve of a process; the banner is
+    dropped (stdout carries only the analyzer's own output; the notice is in the README
+    and in the log's environment record, :data:`QPOASES_NOTICE`), and everything else the
+    native code printed is passed on to stderr unchanged, so nothing is hidden.
+    """
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            with redirected_fd(1, tmp.fileno()):
+                yield
+        finally:
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            rest = "\n".join(
+                ln for ln in text.splitlines() if ln.strip() and ln.strip() not in _QPOASES_BANNER
+            )
+            if rest:
+                print(rest, file=sys.stderr)
+
+
+# ------------------------------------------------------------------ progress and signals
+
+
+class Progress:
+    """A one-line progress bar on stderr with steps/s and ETA.
+
+    Shown only on long runs and when stderr is a terminal (a piped run prints nothing).
+    """
+
+    def __init__(self, name: str, total: int, enabled: bool) -> None:
+        self.name, self.total = name, total
+        self.enabled = enabled and sys.stderr.isatty()
+        self.start = self.last = time.perf_counter()
+
+    def update(self, k: int) -> None:
+        now = time.perf_counter()
+        if not self.enabled or now - self.last < 0.5:
+            return
+        self.last = now
+        rate = k / (now - self.start)
+        eta = (self.total - k) / rate if rate > 0 else float("inf")
+        bar = "#" * int(30 * k / self.total)
+        sys.stderr.write(
+            f"\r{self.name:<28} [{bar:<30}] {100 * k / self.total:5.1f}% "
+            f"{rate:7.0f} steps/s ETA {eta:5.1f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.last > self.start:
+            sys.stderr.write("\r" + " " * 100 + "\r")
+            sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def stop_requests() -> Iterator[list[int]]:
+    """SIGINT and SIGTERM append their number to the yielded list instead of stopping.
+
+    The loop checks the list after each step. Outside the main thread (where Python
+    cannot install handlers) the list stays empty and signals act as usual.
+    """
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    previous = {
+        s: signal.signal(s, lambda signum, frame: caught.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield caught
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+# ------------------------------------------------------------------ the loop
+
+
+def case_metadata(case: Any) -> dict[str, Any]:
+    """The resolved case as logged in the ``analyzer.case`` metadata record."""
+    meta = dict(case.raw)
+    meta["robot"] = str(case.robot)
+    meta["case_file"] = "" if case.file is None else str(case.file)
+    meta["transition"] = case.transition
+    meta["integrator"] = case.integrator
+    meta["on_failure"] = case.on_failure
+    meta["schedule"] = [
+        {
+            "t": e.t,
+            "duration": e.duration,
+            "stack": [list(lv) for lv in e.stack],
+            "profile": e.profile,
+        }
+        for e in case.schedule
+    ]
+    return meta
+
+
+def _fmt(stack: Stack) -> str:
+    return " < ".join(
+        "(" + ", ".join(level) + ")" if len(level) > 1 else level[0] for level in stack
+    )
+
+
+def _non_finite_task(rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray) -> str:
+    """Why the step's inputs are unusable (NaN state, NaN/inf Jacobian, NaN bound), or ''."""
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        return "non-finite state (q or dq)"
+    for name, r in rows.items():
+        if not np.all(np.isfinite(r.A)) or np.isnan(r.lower).any() or np.isnan(r.upper).any():
+            return f"non-finite rows of task {name!r}"
+    return ""
+
+
+def logged_tasks(setup: Setup) -> list[tuple[str, int]]:
+    """(name, dimension) of every logged task: each task, and after a split task ``n``
+    its sub-tasks ``n.ns`` and ``n.s`` (value: the manipulability, dimension 1)."""
+    out = []
+    for lay in setup.layouts:
+        out.append((lay.name, lay.dims.stop - lay.dims.start))
+        if lay.name in setup.split:
+            out += [(f"{lay.name}.ns", 1), (f"{lay.name}.s", 1)]
+    return out
+
+
+class _TaskBook:
+    """Stores the task columns of one step into the record (residuals for all rows at once).
+
+    Residuals (Euclidean distance of A u to the box [lower, upper], in task units: the
+    row weights sqrt(w) cancel) of the command and of the cascade truncated at each
+    task's level, for every task of the case in one product each; split sub-tasks (few,
+    rows from the QR split) one by one.
+    """
+
+    def __init__(self, setup: Setup, record: RunRecord) -> None:
+        self.setup, self.record = setup, record
+        self.layouts = setup.layouts
+        index = {n: i for i, n in enumerate(record.names)}
+        self.columns = np.array([index[lay.name] for lay in self.layouts], dtype=int)
+        self.row_starts = np.array([lay.rows.start for lay in self.layouts], dtype=int)
+        if any(lay.rows.stop <= lay.rows.start for lay in self.layouts):
+            raise AnalyzerError("every task must have at least one row")
+        self.dim_starts = np.array([lay.dims.start for lay in self.layouts], dtype=int)
+        self.n_dims = sum(lay.dims.stop - lay.dims.start for lay in self.layouts)
+        self.split = [
+            (i, lay.name, index[f"{lay.name}.ns"], index[f"{lay.name}.s"])
+            for i, lay in enumerate(self.layouts)
+            if lay.name in setup.split
+        ]
+        self.names = [lay.name for lay in self.layouts]
+        self._levels: dict[tuple[Stack, Stack], tuple[np.ndarray, np.ndarray]] = {}
+
+    def levels(self, old: Stack, new: Stack) -> tuple[np.ndarray, np.ndarray]:
+        """Per task: its level (new stack first, else old, else -1) and whether it is in
+        the new stack (cached per pair of stacks)."""
+        key = (old, new)
+        if key not in self._levels:
+            ln, lo = level_of(new), level_of(old)
+            self._levels[key] = (
+                np.array([ln.get(n, lo.get(n, -1)) for n in self.names], dtype=int),
+                np.array([n in ln for n in self.names], dtype=bool),
+            )
+        return self._levels[key]
+
+    @staticmethod
+    def _box(r: np.ndarray, lo: np.ndarray, up: np.ndarray) -> np.ndarray:
+        return np.maximum(lo - r, 0.0) + np.maximum(r - up, 0.0)
+
+    def store(self, k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err) -> None:
+        rec, setup = self.record, self.setup
+        n_dims = self.n_dims
+        rec.values[k, :n_dims] = val
+        rec.targets[k, :n_dims] = tgt
+        rec.errors[k, :n_dims] = err
+        cols = self.columns
+        rec.error_norms[k, cols] = np.sqrt(np.add.reduceat(err * err, self.dim_starts))
+        viol = self._box(A @ u, lo, up)
+        rec.residuals[k, cols] = np.sqrt(np.add.reduceat(viol * viol, self.row_starts))
+        level, in_new = self.levels(state.old, state.new)
+        rec.levels[k, cols] = level
+        lc = res.level_commands
+        trunc = np.full(len(cols), np.nan)
+        usable = in_new & (level >= 0) & (level < len(lc))
+        if usable.any():
+            v = self._box(A @ np.asarray(lc).T, lo[:, None], up[:, None])
+            per_level = np.sqrt(np.add.reduceat(v * v, self.row_starts, axis=0))
+            trunc[usable] = per_level[usable, level[usable]]
+        transition = setup.case.transition
+        act = [
+            logged_activation(n, state.old, state.new, state.beta, activation, transition)
+            for n in self.names
+        ]
+        rec.activations[k, cols] = act
+        for i, name, c_ns, c_s in self.split:
+            trunc[i] = np.nan  # the controller sees only the sub-tasks
+            self._store_split(k, name, c_ns, c_s, inp, rows, activation, u, res)
+        rec.truncated[k, cols] = trunc
+
+    def _store_split(self, k, name, c_ns, c_s, inp, rows, activation, u, res) -> None:
+        """A split task ``n`` (Kim 2019 eq. (20)-(22)): its sub-tasks ``n.ns`` and ``n.s``,
+        whose value is the manipulability sqrt(det(A A^T)) of ``n`` that drives the
+        activation of ``n.s`` and whose target is the ``w_max`` above which ``n.s`` is full."""
+        from analyzer.tasks.singular_split import manipulability
+
+        rec = self.record
+        w, w_max = manipulability(rows[name].A), self.setup.split[name].w_max
+        sw = float(np.sqrt(self.setup.tasks[name].weight))
+        levels_new, levels_old = level_of(inp.new), level_of(inp.old)
+        for sub, col in ((f"{name}.ns", c_ns), (f"{name}.s", c_s)):
+            d = rec.dims[col]
+            rec.values[k, d], rec.targets[k, d], rec.errors[k, d] = w, w_max, w_max - w
+            rec.error_norms[k, col] = abs(w_max - w)
+            r = rows[sub]
+            level = levels_new.get(sub, levels_old.get(sub, -1))
+            rec.levels[k, col] = level
+            rec.residuals[k, col] = np.linalg.norm(self._box(r.A @ u, r.lower, r.upper)) / sw
+            trunc = np.nan
+            if 0 <= level < len(res.level_commands) and sub in levels_new:
+                v = self._box(r.A @ res.level_commands[level], r.lower, r.upper)
+                trunc = np.linalg.norm(v) / sw
+            rec.truncated[k, col] = trunc
+            rec.activations[k, col] = logged_activation(
+                sub, inp.old, inp.new, inp.beta, activation, self.setup.case.transition
+            )
+
+
+def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResult:
+    """Run the loop of a prepared case into a record, writing the steps to ``log``.
+
+    Args:
+        setup: a prepared case (:func:`analyzer.run.prepare`).
+        log: an entered :class:`analyzer.log.RunLogger`, or None (run in memory).
+        progress: show a progress bar on long runs (only on a terminal).
+
+    Returns:
+        The result with :attr:`RunResult.run` the recorded run (metrics not computed).
+
+    Raises:
+        RunInterrupted: SIGINT or SIGTERM; the record and the log hold every finished
+            step, the result of the part that ran is attached.
+    """
+    from analyzer.log.writer import metadata_value, to_ns
+    from analyzer.run.step import StepRunner
+
+    case, model, ctrl = setup.case, setup.model, setup.controller
+    nq, dt, steps = model.nq, case.dt, case.steps
+    q = np.array(case.initial_q, dtype=float)
+    dq = np.zeros(nq) if case.initial_dq is None else np.array(case.initial_dq, dtype=float)
+    last_cmd = np.zeros(nq)
+    failed = 0
+    stopped, stop_reason = False, ""
+    record = RunRecord(steps + 1, nq, logged_tasks(setup), case.level)
+    book = _TaskBook(setup, record)
+    expanded: dict[Stack, Stack] = {}
+    written = 0
+
+    def expand(s: Stack) -> Stack:
+        if s not in expanded:
+            expanded[s] = expand_stack(s, setup.split)
+        return expanded[s]
+
+    def event(t: float, message: str, level: str = "INFO", name: str = "schedule") -> None:
+        record.events.append(LoggedEvent(to_ns(t) * 1e-9, level, name, message))
+        if log is not None:
+            log.event(t, message, level=level, name=name)
+
+    def flush(upto: int) -> None:
+        nonlocal written
+        if log is not None and upto > written:
+            log.write_steps(record, written, upto)
+        written = upto
+
+    bar = Progress(case.name, steps, progress and steps >= 2000)
+    t_wall = time.perf_counter()
+    torque, velocity = case.level == "torque", case.level == "velocity"
+    interrupted = None
+    k = -1
+    with (
+        native_stdout_filtered(),
+        stop_requests() as stop,
+        # HQP default: the task model and the plan as ONE Function per step (analyzer.run.step)
+        StepRunner(setup) if StepRunner.applies(setup) else contextlib.nullcontext() as runner,
+    ):
+        try:
+            event(0.0, f"start: stack {_fmt(case.schedule[0].stack)}")
+            pending = list(setup.schedule.events)
+            for k in range(steps + 1):
+                t = k * dt
+                state = setup.schedule.state(t)
+                while pending and pending[0].t <= t + TIME_TOLERANCE:
+                    ev = pending.pop(0)
+                    event(
+                        ev.t,
+                        f"{ev.kind}: {_fmt(ev.old)} -> {_fmt(ev.new)} over "
+                        f"{ev.duration:g} s ({ev.profile})",
+                    )
+                p = task_parameters(setup, t)
+                out = setup.task_eval(q, dq, p)
+                A, lo, up, val, tgt, err, sig = out[:7]
+                rows, activation = task_rows(setup, A, lo, up, sig)
+                M, h = (None, None) if velocity else (out[7], out[8])
+                if k == 0 and torque:
+                    last_cmd = h.copy()  # fallback before any good step: hold u = 0 (tau = h)
+                inp = StepInput(
+                    t=t,
+                    q=q.copy(),
+                    dq=dq.copy(),
+                    tasks=rows,
+                    old=expand(state.old),
+                    new=expand(state.new),
+                    beta=state.beta,
+                    activation=activation,
+                    mass_matrix=None if M is None else M.copy(),
+                    bias=None if h is None else h.copy(),
+                )
+                bad = _non_finite_task(rows, q, dq)
+                t0 = time.perf_counter_ns()
+                if bad:  # never hand NaN to a solver: the step fails, the fallback applies
+                    res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
+                else:
+                    try:
+                        res = ctrl.step(inp) if runner is None else runner(inp, p)
+                    except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+                        res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
+                step_time = (time.perf_counter_ns() - t0) * 1e-9
+                u = np.asarray(res.command, dtype=float)
+                ok = bool(res.found) and u.shape == (nq,) and bool(np.all(np.isfinite(u)))
+                if ok:
+                    cmd = M @ u + h if torque else u
+                    last_cmd = cmd
+                else:
+                    cmd = last_cmd
+                    u = np.linalg.solve(M, cmd - h) if torque else cmd
+                record.store_step(k, t, to_ns(t), q, dq, cmd, state.new)
+                book.store(k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err)
+                status = str(res.status)
+                finite = record.step_finite(k)
+                if ok and not finite:  # flag it in the log too, not only here
+                    ok, status = False, "non-finite task value (logged as null)"
+                record.store_solver(k, step_time, int(res.qp_count), status, ok)
+                if not ok or not finite:
+                    failed += 1
+                    why = status if not ok else "non-finite value in the log (replaced by null)"
+                    event(t, f"step {k} failed: {why}", level="WARNING", name="solver")
+                    if case.on_failure == "stop":
+                        event(t, "run stopped (on_failure = 'stop')", level="ERROR")
+                        stopped, stop_reason = True, "on_failure = 'stop'"
+                        break
+                if stop:
+                    interrupted = RunInterrupted(stop[0], t)
+                    name = signal.Signals(stop[0]).name
+                    event(t, f"run stopped by {name} at t = {t:g} s", level="ERROR", name="run")
+                    stopped, stop_reason = True, f"stopped by {name} at t = {t:g} s"
+                    break
+                if k == steps:
+                    break
+                q, dq = integrate(setup, q, dq, u, cmd, dt)
+                if k + 1 - written >= LOG_BATCH:
+                    flush(k + 1)
+                bar.update(k)
+        finally:
+            flush(record.k)
+            bar.close()
+    meta = {k_: _decoded(metadata_value(v)) for k_, v in case_metadata(case).items()}
+    environment = run_environment()
+    result = RunResult(
+        case.name,
+        None if log is None else log.path.parent,
+        None if log is None else log.path,
+        record.k,
+        failed,
+        time.perf_counter() - t_wall,
+        0.0 if log is None else float(log.log_time_s),
+        stopped,
+        record.run_data(
+            log.path if log is not None else Path(case.name) / "run.mcap",
+            meta,
+            environment,
+            attachments=() if log is None else (Path(case.robot).name,),
+            complete=interrupted is None,
+        ),
+        stop_reason=stop_reason,
+    )
+    if interrupted is not None:
+        interrupted.result = result
+        raise interrupted
+    return result
+
+
+def _decoded(value: str) -> Any:
+    from analyzer.log.reader import decode_metadata_value
+
+    return decode_metadata_value(value)
+
+
+_ENVIRONMENT: dict[str, str] = {}
+
+
+def run_environment() -> dict[str, str]:
+    """The ``analyzer.environment`` record of this process (computed once)."""
+    if not _ENVIRONMENT:
+        from analyzer.log.writer import environment_info
+
+        _ENVIRONMENT.update({str(k): str(v) for k, v in environment_info().items()})
+        _ENVIRONMENT["qpoases"] = QPOASES_NOTICE
+    return dict(_ENVIRONMENT)

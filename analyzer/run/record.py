@@ -1,0 +1,215 @@
+"""The columnar record of a run: every logged number of every step, in preallocated arrays.
+
+The run loop stores each step into row k of the arrays (no per-step Python objects but
+the status text and a reference to the stack), writes the MCAP from the record in
+batches, and computes the metrics and figures from :meth:`RunRecord.run_data`, the same
+:class:`analyzer.log.RunData` that :func:`analyzer.log.read_run` builds from the file, so
+``analyzer report run.mcap`` and ``metrics.json`` agree by construction (and by test).
+
+Memory: about 8 (3 nq + 2 + sum over tasks of (3 d + 5)) bytes per step, allocated once
+for the whole run (a 7-joint case with three tasks of 6, 1 and 7 numbers: about 650 bytes
+per step), plus two references per step (status text, stack).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analyzer.log.reader import LoggedEvent, RunData, TaskSeries
+from analyzer.stack import Stack
+
+
+@dataclass(frozen=True)
+class TaskColumns:
+    """The arrays of one task (row k = step k): views into the record's shared arrays."""
+
+    level: np.ndarray
+    activation: np.ndarray
+    value: np.ndarray
+    target: np.ndarray
+    error: np.ndarray
+    error_norm: np.ndarray
+    residual: np.ndarray
+    truncated_residual: np.ndarray
+
+    def series(self, k: int) -> TaskSeries:
+        """The first ``k`` rows as a :class:`TaskSeries` (views, no copy)."""
+        return TaskSeries(
+            self.level[:k],
+            self.activation[:k],
+            self.value[:k],
+            self.target[:k],
+            self.error[:k],
+            self.error_norm[:k],
+            self.residual[:k],
+            self.truncated_residual[:k],
+        )
+
+
+class RunRecord:
+    """Preallocated arrays of a run of at most ``capacity`` steps.
+
+    Task numbers sit in shared arrays so that the loop stores a whole step with a few
+    assignments: ``values``, ``targets``, ``errors`` are (capacity, D) with task i in the
+    columns ``dims[i]``; ``levels``, ``activations``, ``error_norms``, ``residuals``,
+    ``truncated`` are (capacity, T) with task i in column i (NaN = not provided).
+
+    Args:
+        capacity: the number of steps of the run (``case.steps + 1``).
+        nq: joints.
+        tasks: (name, dimension) of every logged task, in log order.
+        level: the control level (logged in every state message).
+    """
+
+    def __init__(
+        self, capacity: int, nq: int, tasks: Sequence[tuple[str, int]], level: str
+    ) -> None:
+        self.capacity, self.level = int(capacity), str(level)
+        self.k = 0  # steps stored
+        self.t = np.full(capacity, np.nan)
+        self.ns = [0] * capacity  # log time in ns (Python ints for the writer)
+        self.q = np.full((capacity, nq), np.nan)
+        self.dq = np.full((capacity, nq), np.nan)
+        self.command = np.full((capacity, nq), np.nan)
+        self.step_time_s = np.full(capacity, np.nan)
+        self.qp_count = np.zeros(capacity, dtype=int)
+        self.found = np.zeros(capacity, dtype=bool)
+        self.status: list[str] = [""] * capacity
+        self.stacks: list[Stack] = [()] * capacity
+        self.stack_lists: list[list[list[str]]] = [[]] * capacity
+        dims, start = [], 0
+        for _, d in tasks:
+            dims.append(slice(start, start + d))
+            start += d
+        self.names = tuple(n for n, _ in tasks)
+        self.dims = tuple(dims)
+        n = len(self.names)
+        self.values = np.full((capacity, start), np.nan)
+        self.targets = np.full((capacity, start), np.nan)
+        self.errors = np.full((capacity, start), np.nan)
+        self.levels = np.full((capacity, n), -1, dtype=int)
+        self.activations = np.full((capacity, n), np.nan)
+        self.error_norms = np.full((capacity, n), np.nan)
+        self.residuals = np.full((capacity, n), np.nan)
+        self.truncated = np.full((capacity, n), np.nan)
+        self.tasks = {
+            name: TaskColumns(
+                self.levels[:, i],
+                self.activations[:, i],
+                self.values[:, d],
+                self.targets[:, d],
+                self.errors[:, d],
+                self.error_norms[:, i],
+                self.residuals[:, i],
+                self.truncated[:, i],
+            )
+            for i, (name, d) in enumerate(zip(self.names, self.dims, strict=True))
+        }
+        self.events: list[LoggedEvent] = []
+        self._stack_lists: dict[Stack, list[list[str]]] = {}
+
+    def store_step(
+        self,
+        k: int,
+        t: float,
+        ns: int,
+        q: np.ndarray,
+        dq: np.ndarray,
+        command: np.ndarray,
+        stack: Stack,
+    ) -> None:
+        """Row k: time, state, the logged command and the nominal stack."""
+        self.t[k] = t
+        self.ns[k] = ns
+        self.q[k] = q
+        self.dq[k] = dq
+        self.command[k] = command
+        self.stacks[k] = stack
+        lists = self._stack_lists.get(stack)
+        if lists is None:
+            lists = self._stack_lists[stack] = [list(level) for level in stack]
+        self.stack_lists[k] = lists
+
+    def store_solver(self, k: int, step_time_s: float, qp_count: int, status: str, found: bool):
+        """Row k of the solver columns; the step counts as stored from here on."""
+        self.step_time_s[k] = step_time_s
+        self.qp_count[k] = qp_count
+        self.status[k] = status
+        self.found[k] = found
+        self.k = k + 1
+
+    def step_finite(self, k: int) -> bool:
+        """True when every logged number of step k is finite (JSON would write null).
+
+        A NaN truncated residual means "not provided" (logged as null) and is allowed.
+        """
+        rows = (self.q[k], self.dq[k], self.command[k], self.values[k], self.targets[k])
+        rows += (self.errors[k], self.activations[k], self.error_norms[k], self.residuals[k])
+        return all(np.isfinite(r).all() for r in rows) and not np.isinf(self.truncated[k]).any()
+
+    def task_messages(self, k: int) -> list[dict[str, Any]]:
+        """The ``/analyzer/tasks`` entries of step k, in log order."""
+        levels, act = self.levels[k].tolist(), self.activations[k].tolist()
+        norms, res, trunc = (
+            self.error_norms[k].tolist(),
+            self.residuals[k].tolist(),
+            self.truncated[k].tolist(),
+        )
+        value, target, error = self.values[k], self.targets[k], self.errors[k]
+        return [
+            {
+                "name": name,
+                "level": levels[i],
+                "activation": act[i],
+                "value": value[d],
+                "target": target[d],
+                "error": error[d],
+                "error_norm": norms[i],
+                "residual": res[i],
+                "truncated_residual": trunc[i],
+            }
+            for i, (name, d) in enumerate(zip(self.names, self.dims, strict=True))
+        ]
+
+    def run_data(
+        self,
+        path: Path,
+        case: Mapping[str, Any],
+        environment: Mapping[str, str],
+        attachments: Sequence[str] = (),
+        complete: bool = True,
+    ) -> RunData:
+        """The stored steps as the :class:`RunData` that reading the run's MCAP gives.
+
+        Args:
+            path: the run's MCAP file (it need not exist).
+            case: the ``analyzer.case`` metadata as the reader decodes it.
+            environment: the ``analyzer.environment`` metadata.
+            attachments: names of the attachments (the URDF).
+            complete: False for a run that was stopped before its end.
+        """
+        k = self.k
+        return RunData(
+            path=Path(path),
+            t=self.t[:k],
+            q=self.q[:k],
+            dq=self.dq[:k],
+            command=self.command[:k],
+            step_time_s=self.step_time_s[:k],
+            qp_count=self.qp_count[:k],
+            found=self.found[:k],
+            status=self.status[:k],
+            tasks={n: c.series(k) for n, c in self.tasks.items()},
+            stacks=self.stacks[:k],
+            events=sorted(self.events, key=lambda e: e.t),
+            case=dict(case),
+            environment=dict(environment),
+            control_level=self.level,
+            complete=complete,
+            attachments=tuple(attachments),
+        )

@@ -1,0 +1,273 @@
+"""Setup of a run: case -> model, tasks, controller, schedule and compiled task evaluation.
+
+:func:`prepare` validates everything that needs the model (tasks, frames, controller
+options, schedule events the controller cannot run) and builds the compiled task
+evaluation; it writes nothing, so a bad case fails before any result folder exists.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from analyzer.case import Case
+from analyzer.controllers import CONTROLLERS, TaskRows, controller_class
+from analyzer.errors import CaseError, ModelError
+from analyzer.run.evaluator import CompiledEvaluator, compile_for_run
+from analyzer.schedule import Schedule
+from analyzer.stack import Stack
+
+
+@dataclass(frozen=True)
+class TaskLayout:
+    """Where one task's numbers sit in the outputs of the compiled task Function."""
+
+    name: str
+    rows: slice
+    dims: slice
+    signal: int | None
+    equality: bool
+
+
+@dataclass
+class Setup:
+    """Everything a run needs, built and validated by :func:`prepare`."""
+
+    case: Case
+    model: Any
+    tasks: dict[str, Any]
+    controller: Any
+    schedule: Schedule
+    task_eval: CompiledEvaluator
+    layouts: tuple[TaskLayout, ...]
+    link_poses: Callable[[np.ndarray], Mapping[str, np.ndarray]]
+    dynamics: CompiledEvaluator | None
+    x0: dict[str, np.ndarray]
+    split: dict[str, Any] = field(default_factory=dict)
+
+
+def prepare(case: Case, *, codegen: bool = True) -> Setup:
+    """Build the model, tasks, controller and compiled evaluation of a case.
+
+    Raises:
+        CaseError: anything in the case that does not fit the model or the controller.
+    """
+    from analyzer.model import RobotModel
+    from analyzer.tasks import task_from_table
+
+    try:
+        model = RobotModel.from_urdf(case.robot)
+    except ModelError as exc:
+        raise CaseError(case.file, "robot", f"a valid URDF ({exc})", str(case.robot)) from None
+    if len(case.initial_q) != model.nq:
+        raise case.error(
+            "initial.q", f"{model.nq} numbers (joints {model.joint_names})", list(case.initial_q)
+        )
+    q0 = np.array(case.initial_q)
+    if np.any(q0 < model.lower - 1e-12) or np.any(q0 > model.upper + 1e-12):
+        raise case.error(
+            "initial.q", "a configuration within the URDF joint limits", list(case.initial_q)
+        )
+
+    tasks = {}
+    for i, table in enumerate(case.tasks):
+        task = task_from_table(table, f"tasks[{i}]", case.file, model, case.level)
+        tasks[task.name] = task
+
+    if case.controller not in CONTROLLERS:
+        raise case.error("controller", f"one of {sorted(CONTROLLERS)}", case.controller)
+    cls = controller_class(case.controller)
+    if case.level not in cls.levels:
+        raise case.error(
+            "level", f"one of {sorted(cls.levels)} for controller {case.controller!r}", case.level
+        )
+    if case.transition not in cls.transitions:
+        raise case.error(
+            "transition",
+            f"one of {sorted(cls.transitions)} for controller {case.controller!r}",
+            case.transition,
+        )
+    try:
+        controller = cls(
+            nq=model.nq,
+            level=case.level,
+            transition=case.transition,
+            **dict(case.controller_options),
+        )
+    except (TypeError, ValueError) as exc:
+        raise case.error(
+            "controller_options",
+            f"options accepted by {case.controller!r} ({exc})",
+            dict(case.controller_options),
+        ) from None
+    if getattr(cls, "equality_only", False):
+        for i, table in enumerate(case.tasks):
+            if not tasks[table["name"]].equality:
+                raise case.error(
+                    f"tasks[{i}].type",
+                    f"an equality task (controller {case.controller!r} takes equality tasks only)",
+                    table.get("type"),
+                )
+    schedule = Schedule(case.schedule)
+    for ev in schedule.events:
+        reason = cls.unsupported_event(ev.old, ev.new, case.transition)
+        if reason:
+            raise case.error(
+                f"schedule[{ev.index}].stack",
+                f"a stack change that {case.controller!r} can run ({reason})",
+                [list(level) for level in ev.new],
+            )
+
+    from analyzer.claims import check_claims
+
+    check_claims(case, tasks, model.nq)
+    task_eval, layouts, dynamics = build_task_function(case, model, tasks, codegen)
+    link_poses = build_link_poses(case, model, codegen)
+    dq0 = np.zeros(model.nq) if case.initial_dq is None else np.array(case.initial_dq)
+    p0 = np.concatenate([np.zeros(t.n_params) for t in tasks.values()] or [np.zeros(0)])
+    _, _, _, values, _, _, _ = task_eval(q0, dq0, p0)[:7]
+    x0 = {lay.name: np.array(values[lay.dims]) for lay in layouts}
+    split = {n: t.singular for n, t in tasks.items() if getattr(t, "singular", None)}
+    return Setup(
+        case,
+        model,
+        tasks,
+        controller,
+        schedule,
+        task_eval,
+        layouts,
+        link_poses,
+        dynamics,
+        x0,
+        split,
+    )
+
+
+def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codegen: bool):
+    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h]).
+
+    The generated Functions have fixed names (``task_eval``, ``dynamics``, ``link_poses``):
+    the compiled-library cache is keyed by the generated C, so two cases (or two runs of
+    one case with another duration) with the same expressions share one library.
+    """
+    nq = model.nq
+    q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq)
+    n_params = sum(t.n_params for t in tasks.values())
+    p = ca.SX.sym("p", n_params)
+    A, lo, up, val, tgt, err, sig = [], [], [], [], [], [], []
+    layouts = []
+    row = dim = off = 0
+    for name, task in tasks.items():
+        ex = task.expressions(model, q, dq, p[off : off + task.n_params], case.level)
+        off += task.n_params
+        m, d = ex.A.shape[0], ex.value.shape[0]
+        A.append(ex.A)
+        lo.append(ex.lower)
+        up.append(ex.upper)
+        val.append(ex.value)
+        tgt.append(ex.target)
+        err.append(ex.error)
+        signal = None
+        if ex.signal is not None:
+            signal = len(sig)
+            sig.append(ex.signal)
+        layouts.append(
+            TaskLayout(name, slice(row, row + m), slice(dim, dim + d), signal, task.equality)
+        )
+        row += m
+        dim += d
+    outs = [
+        ca.vertcat(*A),
+        ca.vertcat(*lo),
+        ca.vertcat(*up),
+        ca.vertcat(*val),
+        ca.vertcat(*tgt),
+        ca.vertcat(*err),
+        ca.vertcat(*sig) if sig else ca.SX.zeros(1),
+    ]
+    names = ["A", "lower", "upper", "value", "target", "error", "signal"]
+    dynamics = None
+    if case.level != "velocity":
+        outs += [model.mass_matrix()(q), model.bias_forces()(q, dq)]
+        names += ["M", "h"]
+        dyn = ca.Function(
+            "dynamics",
+            [q, dq],
+            [model.mass_matrix()(q), model.bias_forces()(q, dq)],
+            ["q", "dq"],
+            ["M", "h"],
+        )
+        dynamics = CompiledEvaluator(compile_for_run(dyn, codegen))
+    f = ca.Function(
+        "task_eval",
+        [q, dq, p],
+        [ca.densify(o) for o in outs],
+        ["q", "dq", "p"],
+        names,
+    )
+    return CompiledEvaluator(compile_for_run(f, codegen)), tuple(layouts), dynamics
+
+
+def build_link_poses(case: Case, model: Any, codegen: bool):
+    q = ca.SX.sym("q", model.nq)
+    links = list(model.link_names)
+    f = ca.Function(
+        "link_poses",
+        [q],
+        [ca.horzcat(*[model.frame_pose(n)(q) for n in links])],
+        ["q"],
+        ["poses"],
+    )
+    ev = CompiledEvaluator(compile_for_run(f, codegen))
+
+    def link_poses(qk: np.ndarray) -> dict[str, np.ndarray]:
+        (out,) = ev(qk)
+        return {n: out[:, 4 * i : 4 * i + 4].copy() for i, n in enumerate(links)}
+
+    return link_poses
+
+
+def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
+    """Replace each split task ``n`` by its sub-tasks ``n.ns`` and ``n.s`` in the same level."""
+    if not split:
+        return stack
+    return tuple(
+        tuple(x for n in level for x in ((f"{n}.ns", f"{n}.s") if n in split else (n,)))
+        for level in stack
+    )
+
+
+def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[str, float]]:
+    rows: dict[str, TaskRows] = {}
+    activation: dict[str, float] = {}
+    for lay in setup.layouts:
+        task = setup.tasks[lay.name]
+        # a task weight w within its level scales its rows by sqrt(w): the level then
+        # minimises sum_i w_i |slack_i|^2 while every row keeps its own feasible set
+        sw = float(np.sqrt(task.weight))
+        r = TaskRows(lay.name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
+        if lay.signal is not None and task.activation is not None:
+            activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
+        if lay.name in setup.split:
+            from analyzer.activation import manipulability_activation
+            from analyzer.tasks.singular_split import manipulability, split_singular
+
+            spec = setup.split[lay.name]
+            (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
+            rows[f"{lay.name}.ns"] = TaskRows(f"{lay.name}.ns", a_ns, l_ns, u_ns, lay.equality)
+            rows[f"{lay.name}.s"] = TaskRows(f"{lay.name}.s", a_s, l_s, u_s, lay.equality)
+            activation[f"{lay.name}.s"] = float(
+                manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
+            )
+        rows[lay.name] = r
+    return rows, activation
+
+
+def task_parameters(setup: Setup, t: float) -> np.ndarray:
+    """The parameter vector p of the case's task Function at time ``t`` (s)."""
+    parts = [setup.tasks[lay.name].parameters(t, setup.x0[lay.name]) for lay in setup.layouts]
+    return np.concatenate(parts) if parts else np.zeros(0)

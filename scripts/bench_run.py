@@ -1,0 +1,269 @@
+"""Benchmark of the whole run loop: per-step cost of `analyzer run`, memory, reproduction.
+
+    python scripts/bench_run.py [--out results/BENCH_RUN.md] [--quick] [--long]
+
+Rows (all measured in this one run, side by side):
+
+* **bare cascade**: a 3-level qpOASES cascade (tasks of 3, 2 and 2 rows on 7 variables,
+  each level min |J_k x - b_k|^2 + 1e-6 |x|^2 s.t. the higher levels' values kept and
+  -1 <= x <= 1; 3 QPs in ONE CasADi Function) called through the buffer API with a new b
+  every call: the median per call is the unit of the ratios;
+* **whole-process runs**: ``analyzer run CASE --quiet --no-figures`` as a subprocess
+  (start-up, compile-cache hits, log and metrics included), wall time per step and its
+  ratio to the bare cascade, peak RSS of the process; for every shipped 7-DoF
+  torque-level HQP case, a 20 000-step version of each, and the planar velocity cases;
+* **memory growth**: peak RSS of ``swap_three_tasks_hqp`` at 20 000 and 60 000 steps,
+  the growth per step and the extrapolation to 1 200 000 steps (10 min at 2 kHz);
+  ``--long`` also runs the 1 200 000-step case;
+* **reproduction**: wall time of ``analyzer reproduce`` (every case, figures included).
+
+The goals (issue 10) are checked in a table at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+ANALYZER = [sys.executable, "-m", "analyzer.cli"]
+KIM_CASES = ("joint_limit_hqp", "obstacle_hqp", "singularity_hqp", "swap_three_tasks_hqp")
+PLANAR_CASES = ("planar_insertion_abrupt", "planar_insertion_idv", "planar_insertion_hqp")
+# `analyzer reproduce` of the code before the rewrite (commit 5d72380), on this machine
+# kind (2-core AMD EPYC VM), the same day: "reproduce: 14 cases, 294014 steps in 174.4 s"
+REPRODUCE_BEFORE_S = 174.4
+GOALS = {"ratio": 3.0, "growth_kib": 1.0, "swap_peak_mib": 250.0, "reproduce_speedup": 4.0}
+
+
+def bare_cascade_us(calls: int) -> float:
+    """Median µs per call of the bare 3-level qpOASES cascade (module docstring)."""
+    import casadi as ca
+
+    rng = np.random.default_rng(0)
+    n, rows = 7, (3, 2, 2)
+    J = [rng.standard_normal((m, n)) for m in rows]
+    b = [ca.MX.sym(f"b{k}", m) for k, m in enumerate(rows)]
+    x_prev: list[ca.MX] = []
+    opts = {"printLevel": "none", "error_on_fail": False}
+    for k in range(3):
+        H = ca.DM(J[k].T @ J[k] + 1e-6 * np.eye(n))
+        g = -ca.mtimes(ca.DM(J[k]).T, b[k])
+        if k:
+            A = ca.DM(np.vstack(J[:k]))
+            fixed = ca.vertcat(*[ca.mtimes(ca.DM(J[i]), x_prev[-1]) for i in range(k)])
+        else:
+            A, fixed = ca.DM.zeros(0, n), ca.MX.zeros(0, 1)
+        qp = ca.conic(f"bare{k}", "qpoases", {"h": H.sparsity(), "a": A.sparsity()}, opts)
+        sol = qp(h=H, g=g, a=A, lba=fixed, uba=fixed, lbx=-np.ones(n), ubx=np.ones(n))
+        x_prev.append(sol["x"])
+    f = ca.Function("bare_cascade", b, [x_prev[-1]])
+    buf, run = f.buffer()
+    args = [np.zeros(m) for m in rows]
+    out = np.zeros(n)
+    for i, a in enumerate(args):
+        buf.set_arg(i, memoryview(a))
+    buf.set_res(0, memoryview(out))
+    times = []
+    for c in range(calls + 200):
+        for a in args:
+            a[:] = rng.uniform(-1.0, 1.0, a.size)
+        t0 = time.perf_counter_ns()
+        run()
+        if c >= 200:
+            times.append(time.perf_counter_ns() - t0)
+    del buf
+    return float(np.median(times)) * 1e-3
+
+
+def case_copy(name: str, steps: int | None, folder: Path) -> Path:
+    """A copy of ``cases/<name>.toml`` lasting ``steps`` control steps (None: as shipped).
+
+    Schedule entries at or after the new end are dropped; the robot path is made absolute.
+    """
+    src = ROOT / "cases" / f"{name}.toml"
+    raw = tomllib.loads(src.read_text())
+    if steps is None:
+        return src
+    duration = (steps - 1) * raw["dt"]
+    text = src.read_text()
+    text = re.sub(r"(?m)^duration\s*=.*$", f"duration = {duration!r}", text, count=1)
+    kept = [e for e in raw["schedule"] if e["t"] < duration - 1e-9]
+    if len(kept) != len(raw["schedule"]):  # rewrite the schedule tables
+        head = text.split("[[schedule]]")[0]
+        body = "".join(_schedule_table(e) for e in kept)
+        tail = text.split("[[schedule]]")[-1]
+        rest = tail[tail.find("\n[") :] if "\n[" in tail else ""
+        text = head + body + rest
+    out = folder / f"{name}_{steps}.toml"
+    robot = (src.parent / raw["robot"]).resolve()
+    robot = robot if robot.is_file() else (ROOT / raw["robot"]).resolve()
+    text = re.sub(r"(?m)^robot\s*=.*$", f'robot = "{robot}"', text, count=1)
+    text = re.sub(r"(?m)^name\s*=.*$", f'name = "{name}_{steps}"', text, count=1)
+    out.write_text(text)
+    return out
+
+
+def _schedule_table(entry: dict) -> str:
+    lines = ["[[schedule]]"]
+    for key, value in entry.items():
+        if isinstance(value, str):
+            lines.append(f'{key} = "{value}"')
+        elif key == "stack":
+            levels = ", ".join("[" + ", ".join(f'"{n}"' for n in lv) + "]" for lv in value)
+            lines.append(f"stack = [{levels}]")
+        else:
+            lines.append(f"{key} = {value!r}")
+    return "\n".join(lines) + "\n\n"
+
+
+def run_case(path: Path, out: Path) -> dict:
+    """One whole-process run of a case file: wall time, steps, per-step µs, peak RSS."""
+    wall, rss, stdout = _measured(["run", str(path), "--quiet", "--no-figures", "--out", str(out)])
+    steps = int(re.search(r"(\d+) steps", stdout).group(1))
+    return {"wall_s": wall, "steps": steps, "us_per_step": 1e6 * wall / steps, "rss_mib": rss}
+
+
+def _measured(args: list[str]) -> tuple[float, float, str]:
+    """Wall time in s, peak RSS in MiB and stdout of ``analyzer ARGS``.
+
+    The analyzer runs as the only child of a small wrapper process, so the wrapper's
+    ``RUSAGE_CHILDREN`` peak RSS is the analyzer's own.
+    """
+    code = (
+        "import resource, subprocess, sys, time\n"
+        "t0 = time.perf_counter()\n"
+        "p = subprocess.run(sys.argv[1:], capture_output=True)\n"
+        "wall = time.perf_counter() - t0\n"
+        "sys.stdout.buffer.write(p.stdout)\n"
+        "sys.stderr.buffer.write(p.stderr)\n"
+        "rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss\n"
+        "print(f'@@ {wall} {rss} {p.returncode}')\n"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code, *ANALYZER, *args], capture_output=True, text=True, cwd=ROOT
+    )
+    wall, rss, rc = p.stdout.strip().splitlines()[-1].split()[1:]
+    if int(rc) != 0:
+        raise RuntimeError(f"analyzer {' '.join(args)} failed: {p.stderr[-2000:]}")
+    return float(wall), int(rss) / 1024.0, p.stdout
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "BENCH_RUN.md")
+    parser.add_argument("--quick", action="store_true", help="fewer cases, no reproduce")
+    parser.add_argument("--long", action="store_true", help="also the 1 200 000-step run")
+    args = parser.parse_args()
+    lines = ["# Run-loop benchmark (python scripts/bench_run.py)", ""]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        # warm the compile cache so that every measured run is a cache hit
+        for name in KIM_CASES + PLANAR_CASES:
+            _measured(
+                [
+                    "run",
+                    str(case_copy(name, 50, tmp)),
+                    "--quiet",
+                    "--no-figures",
+                    "--out",
+                    str(tmp / "warm"),
+                ]
+            )
+        cascade = bare_cascade_us(3000 if args.quick else 10000)
+        lines += [
+            f"Bare 3-level qpOASES cascade (3 QPs, 7 variables, buffer API): **{cascade:.1f} µs** "
+            "median per call.",
+            "",
+            "| case | steps | wall s | µs/step | ratio to bare cascade | peak RSS MiB |",
+            "|---|---|---|---|---|---|",
+        ]
+        ratios = {}
+        kim = KIM_CASES[:2] if args.quick else KIM_CASES
+        planar = PLANAR_CASES[:1] if args.quick else PLANAR_CASES
+        for name, steps in (
+            [(n, None) for n in kim] + [(n, 20000) for n in kim] + [(n, None) for n in planar]
+        ):
+            r = run_case(case_copy(name, steps, tmp), tmp / "runs")
+            ratio = r["us_per_step"] / cascade
+            ratios[(name, steps)] = ratio
+            label = name if steps is None else f"{name} ({steps} steps)"
+            lines.append(
+                f"| {label} | {r['steps']} | {r['wall_s']:.1f} | {r['us_per_step']:.0f} | "
+                f"{ratio:.2f} | {r['rss_mib']:.0f} |"
+            )
+            print(lines[-1], file=sys.stderr, flush=True)
+        rss = {}
+        for steps in (20000, 60000):
+            rss[steps] = run_case(case_copy("swap_three_tasks_hqp", steps, tmp), tmp / "m")
+        growth = (rss[60000]["rss_mib"] - rss[20000]["rss_mib"]) * 1024 / 40000
+        extrapolated = rss[60000]["rss_mib"] + growth * (1_200_000 - 60000) / 1024
+        swap = run_case(case_copy("swap_three_tasks_hqp", None, tmp), tmp / "m")
+        lines += [
+            "",
+            "| memory (swap_three_tasks_hqp) | peak RSS MiB |",
+            "|---|---|",
+            f"| 20 000 steps | {rss[20000]['rss_mib']:.0f} |",
+            f"| 60 000 steps | {rss[60000]['rss_mib']:.0f} |",
+            f"| shipped ({swap['steps']} steps) | {swap['rss_mib']:.0f} |",
+            f"| growth per step | {growth:.3f} KiB |",
+            f"| 1 200 000 steps, extrapolated | {extrapolated:.0f} |",
+        ]
+        if args.long:
+            long = run_case(case_copy("swap_three_tasks_hqp", 1_200_000, tmp), tmp / "m")
+            lines.append(
+                f"| 1 200 000 steps, measured ({long['wall_s']:.0f} s) | {long['rss_mib']:.0f} |"
+            )
+        reproduce_s = None
+        if not args.quick:
+            wall, _, stdout = _measured(["reproduce", "--out", str(tmp / "rep"), "--quiet"])
+            m = re.search(r"in ([\d.]+) s", stdout)
+            reproduce_s = float(m.group(1)) if m else wall
+            lines += [
+                "",
+                "| reproduction | s |",
+                "|---|---|",
+                f"| `analyzer reproduce` before the rewrite (recorded) | {REPRODUCE_BEFORE_S:.1f} |",  # noqa: E501
+                f"| `analyzer reproduce` now (own count; wall {wall:.1f} s) | {reproduce_s:.1f} |",
+            ]
+    worst = max(ratios.items(), key=lambda kv: kv[1])
+    kim_ratios = {k: v for k, v in ratios.items() if k[0] in KIM_CASES}
+    worst_kim = max(kim_ratios.values())
+    lines += [
+        "",
+        "## Goals (issue 10)",
+        "",
+        "| goal | target | measured | met |",
+        "|---|---|---|---|",
+        f"| whole-process µs/step over the bare cascade, 7-DoF HQP cases | ≤ {GOALS['ratio']} | "
+        f"{worst_kim:.2f} (worst) | {'yes' if worst_kim <= GOALS['ratio'] else 'no'} |",
+        f"| same, every row | ≤ {GOALS['ratio']} | {worst[1]:.2f} ({worst[0][0]}) | "
+        f"{'yes' if worst[1] <= GOALS['ratio'] else 'no'} |",
+        f"| RSS growth per step (20 k -> 60 k steps) | ≤ {GOALS['growth_kib']} KiB | "
+        f"{growth:.3f} KiB | "
+        f"{'yes' if growth <= GOALS['growth_kib'] else 'no'} |",
+        f"| swap_three_tasks_hqp peak RSS | ≤ {GOALS['swap_peak_mib']:.0f} MiB | "
+        f"{swap['rss_mib']:.0f} MiB | "
+        f"{'yes' if swap['rss_mib'] <= GOALS['swap_peak_mib'] else 'no'} |",
+    ]
+    if reproduce_s:
+        speedup = REPRODUCE_BEFORE_S / reproduce_s
+        lines.append(
+            f"| `analyzer reproduce` speed-up | ≥ {GOALS['reproduce_speedup']}x | {speedup:.2f}x | "
+            f"{'yes' if speedup >= GOALS['reproduce_speedup'] else 'no'} |"
+        )
+    text = "\n".join(lines) + "\n"
+    args.out.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
