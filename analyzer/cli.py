@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from analyzer.errors import AnalyzerError
+from analyzer.errors import AnalyzerError, RunInterrupted
 
 DEFAULT_OUT = Path("results")
 
@@ -68,6 +68,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return _dispatch(args)
+    except RunInterrupted as exc:
+        print(
+            f"analyzer: {exc}; the log and metrics.json of the steps that ran are written "
+            '(metrics "complete": false)',
+            file=sys.stderr,
+        )
+        return exc.exit_code
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 2

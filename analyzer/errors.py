@@ -66,3 +66,27 @@ class SolverError(AnalyzerError):
         self.level = level
         at = "" if level is None else f" at level {level}"
         super().__init__(f"solver {solver!r} failed{at}: {status}")
+
+
+class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a failure)
+    """A run stopped by a signal (SIGINT, SIGTERM) after recording its last finished step.
+
+    The log of the part that ran is finished (indexed) and, for a run folder, its
+    ``metrics.json`` written with ``"complete": false`` before this is raised.
+
+    Attributes:
+        signum: the signal number.
+        t: simulated time in s of the last recorded step.
+        result: the :class:`analyzer.run.RunResult` of the part that ran (set by the runner).
+    """
+
+    def __init__(self, signum: int, t: float, result: object = None) -> None:
+        import signal
+
+        self.signum, self.t, self.result = int(signum), float(t), result
+        super().__init__(f"stopped by {signal.Signals(signum).name} at t = {t:g} s")
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number (130 for SIGINT, 143 for SIGTERM), as a shell reports it."""
+        return 128 + self.signum

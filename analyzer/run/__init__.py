@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from analyzer.case import Case
-from analyzer.run.loop import RunInterrupted, RunResult, case_metadata, simulate
+from analyzer.errors import RunInterrupted
+from analyzer.run.loop import RunResult, case_metadata, simulate
 from analyzer.run.setup import Setup, prepare
 
 

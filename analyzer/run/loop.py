@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from analyzer.controllers import StepInput, StepResult
-from analyzer.errors import AnalyzerError
+from analyzer.errors import AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent
 from analyzer.run.integrators import integrate
 from analyzer.run.record import RunRecord
@@ -53,25 +53,6 @@ from analyzer.stack import Stack, level_of, schedule_activation
 
 LOG_BATCH = 512
 """Steps recorded between two writes of the MCAP (a killed run loses at most these)."""
-
-
-class RunInterrupted(AnalyzerError):  # noqa: N818 (a stop, not an error)
-    """A run stopped by a signal after recording its last finished step.
-
-    Attributes:
-        signum: the signal number (``signal.SIGINT`` or ``signal.SIGTERM``).
-        t: simulated time in s of the last recorded step.
-        result: the :class:`RunResult` of the part that ran (when it was finished).
-    """
-
-    def __init__(self, signum: int, t: float, result: Any = None) -> None:
-        self.signum, self.t, self.result = int(signum), float(t), result
-        super().__init__(f"stopped by {signal.Signals(signum).name} at t = {t:g} s")
-
-    @property
-    def exit_code(self) -> int:
-        """128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
-        return 128 + self.signum
 
 
 @dataclass(frozen=True)
