@@ -2,7 +2,7 @@
 
 A case is read once into a frozen :class:`Case`; everything that needs the robot model
 (task tables, frames, joint names, controller options) is validated by
-:func:`analyzer.run.prepare`, still before anything is written to disk.
+:func:`analyzer.simulation.prepare`, still before anything is written to disk.
 
 Top-level keys (the contract; extend, don't rename):
 

@@ -129,7 +129,7 @@ def _cmd_list() -> int:
 def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
     from analyzer.case import check_unique_names, load_case
     from analyzer.report import format_metrics_summary
-    from analyzer.run import prepare, run_prepared
+    from analyzer.simulation import prepare, run_prepared
 
     # validate every case (and build its compiled functions) before running any
     cases = [load_case(n) for n in names]
@@ -148,7 +148,7 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
 def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
     from analyzer.log import read_run
     from analyzer.report import compare_table, format_metrics_summary
-    from analyzer.run import run_metrics
+    from analyzer.simulation import run_metrics
 
     metrics = {}
     for path in mcaps:

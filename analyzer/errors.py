@@ -77,7 +77,7 @@ class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a fail
     Attributes:
         signum: the signal number.
         t: simulated time in s of the last recorded step.
-        result: the :class:`analyzer.run.RunResult` of the part that ran (set by the runner).
+        result: the :class:`analyzer.simulation.RunResult` of the part that ran (set by the runner).
     """
 
     def __init__(self, signum: int, t: float, result: object = None) -> None:

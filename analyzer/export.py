@@ -3,7 +3,7 @@
 ``analyzer codegen ROBOT_OR_URDF_OR_CASE --out DIR`` (:func:`codegen_main`). The robot
 package is :func:`analyzer.codegen.export_model_package`; the controller-step package of a
 case (every stack shape of its schedule, task model included) is built here from the
-open-loop walk of the schedule (:func:`analyzer.run.step.open_loop`). :mod:`analyzer.codegen`
+open-loop walk of the schedule (:func:`analyzer.simulation.step.open_loop`). :mod:`analyzer.codegen`
 only turns CasADi Functions into C, libraries and packages.
 """
 
@@ -78,7 +78,7 @@ def codegen_main(argv: list[str]) -> int:
     case_file = case_argument(args.robot)
     if case_file is not None:
         from analyzer.case import load_case
-        from analyzer.run.setup import prepare
+        from analyzer.simulation.setup import prepare
 
         setup = prepare(load_case(case_file))
         out = export_step_package(
@@ -210,15 +210,15 @@ def export_step_package(
     """Export a case's controller step (every stack shape of its schedule) as a C package.
 
     The schedule is walked open-loop at the control rate with the state held at the
-    initial q, dq (:func:`analyzer.run.step.open_loop`); each distinct plan becomes one step
+    initial q, dq (:func:`analyzer.simulation.step.open_loop`); each distinct plan becomes one step
     function ``step_<i>(q, dq, p, weights)`` that evaluates the task model and every QP
-    of the step (:class:`analyzer.run.step.StepFunction`). Files: ``<package>.c/.h``,
+    of the step (:class:`analyzer.simulation.step.StepFunction`). Files: ``<package>.c/.h``,
     ``<package>_case.h`` (sizes, held state, plans, input/output documentation),
     ``schedule.bin``, ``main.c`` (runs the schedule and times every call), ``Makefile``
     (``-Wall -Wextra -Werror -Wno-unused-parameter``), ``README.md``.
 
     Args:
-        setup: a prepared HQP case (:func:`analyzer.run.prepare`).
+        setup: a prepared HQP case (:func:`analyzer.simulation.prepare`).
         out_dir: folder to write (created if missing; files are overwritten).
         solver: ``daqp`` or ``qrqp``.
         steps: number of control steps of the exported schedule (default: the whole case).
@@ -229,10 +229,10 @@ def export_step_package(
 
     Raises:
         SolverError: ``solver`` cannot be code-generated, or a plan fails with it (checked
-            in Python before anything is written, :func:`analyzer.run.step.check_open_loop`).
+            in Python before anything is written, :func:`analyzer.simulation.step.check_open_loop`).
         AnalyzerError: not an HQP case, a case with singular splits, or a bad name.
     """
-    from analyzer.run.step import check_open_loop, open_loop, schedule_rows
+    from analyzer.simulation.step import check_open_loop, open_loop, schedule_rows
 
     if solver not in STEP_SOLVERS:
         raise SolverError(solver, f"cannot be code-generated; expected one of {list(STEP_SOLVERS)}")

@@ -43,7 +43,7 @@ def reproduce(
     Returns:
         The path of the written report.
     """
-    from analyzer.run import prepare
+    from analyzer.simulation import prepare
 
     paths = list(dict.fromkeys(load_case(c).file for c in cases)) if cases else list_cases()
     loaded = [load_case(p) for p in paths]
@@ -90,7 +90,7 @@ def _run_one(
     case_file: str, out_root: str, codegen: bool, figures: bool, progress: bool = False
 ) -> dict[str, Any]:
     """Run one case (in a worker process); returns a summary line and the step count."""
-    from analyzer.run import run_case
+    from analyzer.simulation import run_case
 
     res = run_case(
         load_case(case_file), Path(out_root), codegen=codegen, progress=progress, figures=figures

@@ -11,7 +11,7 @@ warm-up. Python rows of one table are interleaved in rounds (every path runs a s
 the scenario, then the next path), so drifts of the shared machine hit them alike.
 
 All rows of a scenario see the same inputs: the case's schedule walked open-loop at
-2 kHz with the state held at q0 (:func:`analyzer.run.step.open_loop`), targets moving on
+2 kHz with the state held at q0 (:func:`analyzer.simulation.step.open_loop`), targets moving on
 ellipses/lines so every QP differs from the previous one (qpOASES cannot simply reuse its
 last active set), β moving from 0 to 1 through every transition window.
 """
@@ -246,7 +246,7 @@ def scan_case(n: int, controller: str) -> dict[str, Any]:
 def load(raw: Mapping[str, Any], *, codegen: bool = True) -> Any:
     """Prepared Setup of an in-memory case (relative robot paths from the repo root)."""
     from analyzer.case import parse_case
-    from analyzer.run import prepare
+    from analyzer.simulation import prepare
 
     return prepare(parse_case(dict(raw), ROOT / "cases" / "bench.toml"), codegen=codegen)
 
@@ -369,7 +369,7 @@ class HQPBench:
 
 def hqp_bench(level: str, window: int, *, codegen: bool) -> HQPBench:
     """Prepare the Panda bench case at ``level`` and its open loops for every solver."""
-    from analyzer.run.step import open_loop, step_input
+    from analyzer.simulation.step import open_loop, step_input
 
     setup = load(panda_case(level, window), codegen=codegen)
     keep = panda_case(level, window)
@@ -446,7 +446,13 @@ def plan_inputs(compiled: Any, inp: Any, weights: np.ndarray) -> list[np.ndarray
 
 def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
     """Every Python-side path of the bench, by row label (the table's path order)."""
-    from analyzer.run.step import StepFunction, StepRunner, hqp_controller, plan_of, step_evaluators
+    from analyzer.simulation.step import (
+        StepFunction,
+        StepRunner,
+        hqp_controller,
+        plan_of,
+        step_evaluators,
+    )
 
     inputs, setup = bench.inputs, bench.setup
     fused = hqp_controller(setup, solver="qpoases", mode="fused")
@@ -507,7 +513,7 @@ def hqp_paths(bench: HQPBench, *, quick: bool) -> dict[str, Call]:
 
 
 def task_params(setup: Any, k: int) -> np.ndarray:
-    from analyzer.run.step import task_parameters
+    from analyzer.simulation.step import task_parameters
 
     return task_parameters(setup, k * DT)
 
@@ -602,7 +608,7 @@ def qpoases_solver_time(bench: HQPBench) -> dict[str, float]:
     """Median over each window of qpOASES's own time per step (the conics' statistics
     ``t_wall_solver`` summed over the plan's QPs), in µs, on the fused controller path."""
     from analyzer.controllers.hqp.solvers import stats_memory
-    from analyzer.run.step import hqp_controller, plan_of
+    from analyzer.simulation.step import hqp_controller, plan_of
 
     controller = hqp_controller(bench.setup, solver="qpoases", mode="fused")
     out = {}
@@ -619,7 +625,7 @@ def qpoases_solver_time(bench: HQPBench) -> dict[str, float]:
 
 def check_agreement(bench: HQPBench) -> dict[str, dict[str, float]]:
     """Largest command difference of each path to the qpOASES reference path, per window."""
-    from analyzer.run.step import evaluate_open_loop, reference_commands
+    from analyzer.simulation.step import evaluate_open_loop, reference_commands
 
     out: dict[str, dict[str, float]] = {}
     for scenario in ("plain cascade", "swap in progress"):
@@ -640,7 +646,7 @@ def check_agreement(bench: HQPBench) -> dict[str, dict[str, float]]:
 
 def lee_table(window: int, *, rounds: int, warmup: int) -> list[Row]:
     """IDV, continuous inverse and the abrupt null-space controller on the planar arm."""
-    from analyzer.run.step import step_input
+    from analyzer.simulation.step import step_input
 
     paths: dict[str, Call] = {}
     qps: dict[str, Callable[[int], int]] = {}
@@ -676,7 +682,7 @@ def scan_rows(ns: Sequence[int], steps: int) -> list[dict[str, Any]]:
     lowest task, one step Function (qpOASES, buffer API).
     """
     from analyzer.controllers import controller_class
-    from analyzer.run.step import (
+    from analyzer.simulation.step import (
         StepFunction,
         hqp_controller,
         plan_of,
@@ -796,7 +802,7 @@ def longest_case_rss() -> dict[str, Any]:
 
 def stdout_to_stderr() -> Any:
     """Send file descriptor 1 to stderr (qpOASES prints its banner on stdout from C++)."""
-    from analyzer.run.loop import redirected_fd
+    from analyzer.simulation.loop import redirected_fd
 
     return redirected_fd(1, 2)
 

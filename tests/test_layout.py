@@ -1,4 +1,4 @@
-"""The package's import graph is one-way: no module imports (even lazily) one that imports it back."""
+"""The import graph of analyzer/ is one-way: no module imports (even lazily) one importing it."""
 
 from __future__ import annotations
 
@@ -26,11 +26,10 @@ def import_graph() -> dict[str, set[str]]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 deps |= {a.name for a in node.names if a.name.startswith("analyzer")}
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                if node.module.startswith("analyzer"):
-                    for a in node.names:
-                        sub = f"{node.module}.{a.name}"
-                        deps.add(sub if sub in modules else node.module)
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("analyzer"):
+                for a in node.names:
+                    sub = f"{node.module}.{a.name}"
+                    deps.add(sub if sub in modules else node.module)
         graph[name] = {d for d in deps if d in modules and d != name}
     return graph
 
@@ -65,7 +64,7 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_the_package_import_graph_has_no_cycle():
     graph = import_graph()
-    assert "analyzer.run.loop" in graph and "analyzer.codegen" in graph
+    assert "analyzer.simulation.loop" in graph and "analyzer.codegen" in graph
     cycle = find_cycle(graph)
     assert not cycle, " -> ".join(cycle)
 

@@ -13,7 +13,7 @@ import pytest
 from mcap.reader import make_reader
 
 from analyzer.case import parse_case
-from analyzer.run import run_case
+from analyzer.simulation import run_case
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from analyzer.case import parse_case
 from analyzer.controllers import CONTROLLERS, StepResult
 from analyzer.errors import CaseError
-from analyzer.run import prepare, run_case, simulate_logged
+from analyzer.simulation import prepare, run_case, simulate_logged
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,8 +19,8 @@ from analyzer import export
 from analyzer.case import list_cases, load_case, parse_case
 from analyzer.errors import AnalyzerError, CaseError, SolverError
 from analyzer.log import read_run
-from analyzer.run import prepare, simulate_logged
-from analyzer.run.step import (
+from analyzer.simulation import prepare, simulate_logged
+from analyzer.simulation.step import (
     StepFunction,
     StepRunner,
     evaluate_open_loop,

@@ -12,7 +12,7 @@ Decisions:
   definitions), so the reader, Foxglove's Plot panel and the shipped layout read it as
   before.
 * **Encoding here, from arrays.** The run loop records steps in a columnar
-  :class:`analyzer.run.record.RunRecord` and hands them over in batches
+  :class:`analyzer.simulation.record.RunRecord` and hands them over in batches
   (:meth:`RunLogger.write_steps`): each message is encoded by orjson (numpy arrays
   natively, about 1 µs) and logged as bytes, which the SDK takes in about 8 µs against
   about 30 µs for ``json.dumps`` + the pure-Python ``mcap`` writer (measured). All
@@ -25,7 +25,7 @@ Decisions:
 * **Non-finite numbers.** JSON has no NaN/inf and Foxglove cannot parse them: they are
   written as ``null``. :meth:`RunLogger.step` returns False when it had to (the field
   paths are in :attr:`RunLogger.last_sanitised`); the run loop checks its record itself
-  (:meth:`~analyzer.run.record.RunRecord.step_finite`) and flags the step. ``None``
+  (:meth:`~analyzer.simulation.record.RunRecord.step_finite`) and flags the step. ``None``
   given by the runner (e.g. a truncated residual the controller cannot provide) is a
   plain ``null``, not a failure.
 * **Metadata values.** ``analyzer.case`` stores every value as a string: non-strings as
@@ -429,7 +429,7 @@ class RunLogger:
     def write_steps(self, record: Any, start: int, stop: int) -> None:
         """Log steps ``start .. stop - 1`` of a columnar record (state, tasks, solver, /tf).
 
-        The record (:class:`analyzer.run.record.RunRecord`) has already flagged steps with
+        The record (:class:`analyzer.simulation.record.RunRecord`) has already flagged steps with
         non-finite numbers (they are written as ``null``).
         """
         t0 = time.perf_counter()

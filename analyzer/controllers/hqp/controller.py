@@ -94,8 +94,8 @@ class HQPController:
         mode: ``"step"`` (default), ``"fused"`` or ``"reference"``; same mathematics.
             ``fused``: one MX Function per plan of the step's numbers, called through its
             buffer, every QP's status read each step. ``step``: :meth:`step` works as
-            ``fused``; a case run (:mod:`analyzer.run`) instead evaluates the task
-            model and the plan as ONE Function per plan (:class:`analyzer.run.step.
+            ``fused``; a case run (:mod:`analyzer.simulation`) instead evaluates the task
+            model and the plan as ONE Function per plan (:class:`analyzer.simulation.step.
             StepRunner`, statuses read only when a QP fails). ``reference``: each level
             QP called from Python, the readable path the others are tested against.
         fused: bool alias of ``mode`` (``fused = false`` is ``mode = "reference"``).
@@ -274,7 +274,7 @@ class HQPController:
         β clipped to [0, 1] and the activation h of every partial state-driven task.
 
         Returns the UnsupportedTransitionError (and no weights) when no construction exists.
-        Used by :meth:`step` and by :mod:`analyzer.run.step` to build the one-Function step.
+        Used by :meth:`step` and by :mod:`analyzer.simulation.step` to build the one-Function step.
         """
         compiled = self._compiled(inp)
         if isinstance(compiled, UnsupportedTransitionError):

@@ -51,8 +51,8 @@ import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
 from analyzer.errors import AnalyzerError
-from analyzer.run.evaluator import CompiledEvaluator
-from analyzer.run.setup import (
+from analyzer.simulation.evaluator import CompiledEvaluator
+from analyzer.simulation.setup import (
     Setup,
     build_task_function,
     expand_stack,
@@ -89,7 +89,7 @@ def step_input(
     """The step input of the run loop at time ``t`` (s) and state ``(q, dq)``.
 
     Args:
-        setup: a prepared case (:func:`analyzer.run.prepare`).
+        setup: a prepared case (:func:`analyzer.simulation.prepare`).
         t: time in s (targets and, unless ``stacks`` is given, the schedule state).
         q, dq: joint positions and velocities.
         stacks: ``(old, new, beta)`` to use instead of the schedule's state at ``t``
@@ -187,7 +187,7 @@ class StepFunction:
 
     ``function(q, dq, p, weights)`` returns :data:`STEP_OUTPUTS` (module docstring). The
     task rows are scaled by ``sqrt(weight)`` of their task, as the run loop does
-    (:func:`analyzer.run.setup.task_rows`), and handed to the plan's fused cascade in
+    (:func:`analyzer.simulation.setup.task_rows`), and handed to the plan's fused cascade in
     the plan's task order; at the velocity level the cascade's mass/bias inputs are zeros
     (unused). ``node_u`` stacks every QP's solution u in solve order (QP k at entries
     ``k nq ... (k + 1) nq - 1``).

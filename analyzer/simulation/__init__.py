@@ -2,13 +2,13 @@
 
 Rooms of the run, in the order data flows:
 
-* :mod:`analyzer.run.setup`: case -> model, tasks, controller, schedule, compiled task
+* :mod:`analyzer.simulation.setup`: case -> model, tasks, controller, schedule, compiled task
   Function (:func:`prepare`);
-* :mod:`analyzer.run.step`: the HQP controller's ONE step Function per plan
-  (:class:`~analyzer.run.step.StepRunner`), open-loop walks for export and benches;
-* :mod:`analyzer.run.loop`: the closed loop (:func:`~analyzer.run.loop.simulate`);
-* :mod:`analyzer.run.integrators`: one control period of the plant;
-* :mod:`analyzer.run.record`: the columnar record the loop fills and the log, the metrics
+* :mod:`analyzer.simulation.step`: the HQP controller's ONE step Function per plan
+  (:class:`~analyzer.simulation.step.StepRunner`), open-loop walks for export and benches;
+* :mod:`analyzer.simulation.loop`: the closed loop (:func:`~analyzer.simulation.loop.simulate`);
+* :mod:`analyzer.simulation.integrators`: one control period of the plant;
+* :mod:`analyzer.simulation.record`: the columnar record the loop fills and the log, the metrics
   and the figures read.
 
 :func:`run_prepared` and :func:`run_case` run a case into ``out_root/<name>/``
@@ -23,8 +23,8 @@ from typing import Any
 
 from analyzer.case import Case
 from analyzer.errors import RunInterrupted
-from analyzer.run.loop import RunResult, case_metadata, simulate
-from analyzer.run.setup import Setup, prepare
+from analyzer.simulation.loop import RunResult, case_metadata, simulate
+from analyzer.simulation.setup import Setup, prepare
 
 
 def run_metrics(run: Any) -> dict[str, Any]:
@@ -106,7 +106,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
     """
     from analyzer.log import RunLogger
     from analyzer.log.foxglove import obstacle_entity
-    from analyzer.run.loop import run_environment
+    from analyzer.simulation.loop import run_environment
 
     case, model = setup.case, setup.model
     extra = [t.obstacle_geometry() for t in setup.tasks.values() if hasattr(t, "obstacle_geometry")]

@@ -17,8 +17,8 @@ import numpy as np
 from analyzer.case import Case
 from analyzer.controllers import CONTROLLERS, TaskRows, controller_class
 from analyzer.errors import CaseError, ModelError
-from analyzer.run.evaluator import CompiledEvaluator, compile_for_run
 from analyzer.schedule import Schedule
+from analyzer.simulation.evaluator import CompiledEvaluator, compile_for_run
 from analyzer.stack import Stack
 
 

@@ -7,15 +7,15 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
    acceleration/torque levels;
 2. the controller is called once (timed alone with ``perf_counter_ns``). For the HQP
    controller in its default mode ``"step"`` that call is
-   :class:`analyzer.run.step.StepRunner`: ONE Function per plan with the task model
+   :class:`analyzer.simulation.step.StepRunner`: ONE Function per plan with the task model
    inside, built on a plan's first use (that step's time includes the build); other
    controllers and modes get the rows of step 1;
 3. a failed or non-finite step is flagged, counted and replaced by the documented
    fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
    ends after recording the step);
-4. the step is stored in the columnar :class:`~analyzer.run.record.RunRecord` (residuals
+4. the step is stored in the columnar :class:`~analyzer.simulation.record.RunRecord` (residuals
    of every task for the priority-violation metric computed for all rows at once), and
-   the state integrated (:mod:`analyzer.run.integrators`).
+   the state integrated (:mod:`analyzer.simulation.integrators`).
 
 Every :data:`LOG_BATCH` steps the recorded steps are written to the MCAP
 (:meth:`analyzer.log.RunLogger.write_steps`); the metrics and figures are computed from
@@ -45,10 +45,10 @@ import numpy as np
 from analyzer.controllers import StepInput, StepResult
 from analyzer.errors import AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent
-from analyzer.run.integrators import integrate
-from analyzer.run.record import RunRecord
-from analyzer.run.setup import Setup, expand_stack, task_parameters, task_rows
 from analyzer.schedule import TIME_TOLERANCE
+from analyzer.simulation.integrators import integrate
+from analyzer.simulation.record import RunRecord
+from analyzer.simulation.setup import Setup, expand_stack, task_parameters, task_rows
 from analyzer.stack import Stack, level_of, schedule_activation
 
 LOG_BATCH = 512
@@ -384,7 +384,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     """Run the loop of a prepared case into a record, writing the steps to ``log``.
 
     Args:
-        setup: a prepared case (:func:`analyzer.run.prepare`).
+        setup: a prepared case (:func:`analyzer.simulation.prepare`).
         log: an entered :class:`analyzer.log.RunLogger`, or None (run in memory).
         progress: show a progress bar on long runs (only on a terminal).
 
@@ -396,7 +396,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
             step, the result of the part that ran is attached.
     """
     from analyzer.log.writer import metadata_value, to_ns
-    from analyzer.run.step import StepRunner
+    from analyzer.simulation.step import StepRunner
 
     case, model, ctrl = setup.case, setup.model, setup.controller
     nq, dt, steps = model.nq, case.dt, case.steps
@@ -434,7 +434,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     with (
         native_stdout_filtered(),
         stop_requests() as stop,
-        # HQP default: the task model and the plan as ONE Function per step (analyzer.run.step)
+        # HQP default: task model and plan as ONE Function per step (analyzer.simulation.step)
         StepRunner(setup) if StepRunner.applies(setup) else contextlib.nullcontext() as runner,
     ):
         try:
