@@ -1,0 +1,185 @@
+"""The Python API for scripts and notebooks (re-exported from :mod:`analyzer`).
+
+Example::
+
+    import analyzer
+    case = analyzer.load_case("planar_insertion_idv")          # a name in cases/ or a path
+    run = analyzer.run(case)                                   # in memory, nothing written
+    run.metrics["continuity"]["max_command_jump"]
+    run.t, run.q, run.command                                  # (steps,), (steps, nq)
+    run.tasks["ee"].error                                      # (steps, dim)
+    run.solver.qp_count, run.solver.step_time_s, run.solver.found
+    df = run.to_dataframe()                                    # needs pandas
+    again = analyzer.read_run("results/planar_insertion_idv/run.mcap")
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analyzer.case import Case, load_case
+
+
+@dataclass(frozen=True, eq=False)
+class SolverSeries:
+    """Per-step solver numbers of a run.
+
+    Attributes:
+        qp_count: (K,) QPs (or pseudo-inverse cascades) solved per step.
+        step_time_s: (K,) wall time of each controller step in s.
+        found: (K,) False where the step failed (the fallback command was applied).
+        status: the solver status text of each step.
+    """
+
+    qp_count: np.ndarray
+    step_time_s: np.ndarray
+    found: np.ndarray
+    status: list[str]
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """One run: its arrays (:class:`analyzer.log.RunData`), metrics and output folder.
+
+    Attributes:
+        data: the run's arrays, one row per step.
+        metrics: the metrics (equal to ``metrics.json``, wall times included for a run
+            made in this process; recomputed from the log by :func:`read_run`).
+        out_dir: the run folder, or None for a run in memory.
+    """
+
+    data: Any
+    metrics: Mapping[str, Any]
+    out_dir: Path | None = None
+
+    @property
+    def name(self) -> str:
+        """The case name."""
+        return self.data.name
+
+    @property
+    def t(self) -> np.ndarray:
+        """(K,) simulated time in s."""
+        return self.data.t
+
+    @property
+    def q(self) -> np.ndarray:
+        """(K, nq) joint positions (rad or m)."""
+        return self.data.q
+
+    @property
+    def dq(self) -> np.ndarray:
+        """(K, nq) joint velocities."""
+        return self.data.dq
+
+    @property
+    def command(self) -> np.ndarray:
+        """(K, nq) the applied command: dq (velocity), ddq (acceleration) or tau (N m)."""
+        return self.data.command
+
+    @property
+    def tasks(self) -> Mapping[str, Any]:
+        """Per task name: ``value``, ``target``, ``error`` (K, d), ``activation``,
+        ``level``, ``error_norm``, ``residual``, ``truncated_residual`` (K,)."""
+        return self.data.tasks
+
+    @property
+    def solver(self) -> SolverSeries:
+        """QP counts, step times, success flags and statuses per step."""
+        d = self.data
+        return SolverSeries(d.qp_count, d.step_time_s, d.found, d.status)
+
+    @property
+    def events(self) -> list[Any]:
+        """The ``/analyzer/events`` entries (time, level, source, text)."""
+        return self.data.events
+
+    def to_dataframe(self) -> Any:
+        """The run as a pandas DataFrame, one row per step, indexed by ``t``.
+
+        Columns: ``q[i]``, ``dq[i]``, ``command[i]`` per joint, ``qp_count``,
+        ``step_time_s``, ``found``, ``status``, and per task ``<task>.value[i]``,
+        ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
+        ``<task>.residual``, ``<task>.truncated_residual``.
+
+        Raises:
+            ImportError: pandas is not installed (``pip install "analyzer[dataframe]"``).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError(
+                'Run.to_dataframe needs pandas: pip install "analyzer[dataframe]" '
+                "(or pip install pandas)"
+            ) from exc
+        d = self.data
+        cols: dict[str, Any] = {}
+        for key in ("q", "dq", "command"):
+            arr = getattr(d, key)
+            cols.update({f"{key}[{i}]": arr[:, i] for i in range(arr.shape[1])})
+        s = self.solver
+        cols.update(qp_count=s.qp_count, step_time_s=s.step_time_s, found=s.found, status=s.status)
+        for name, task in d.tasks.items():
+            for key in ("value", "target", "error"):
+                arr = getattr(task, key)
+                cols.update({f"{name}.{key}[{i}]": arr[:, i] for i in range(arr.shape[1])})
+            for key in ("activation", "level", "residual", "truncated_residual"):
+                cols[f"{name}.{key}"] = getattr(task, key)
+        return pd.DataFrame(cols, index=pd.Index(d.t, name="t"))
+
+
+def run(
+    case: Case | str | Path,
+    out: str | Path | None = None,
+    *,
+    progress: bool = False,
+    figures: bool | None = None,
+    codegen: bool = True,
+) -> Run:
+    """Run a case and return its :class:`Run`.
+
+    Args:
+        case: a :class:`~analyzer.case.Case`, or a case name in ``cases/`` or a path.
+        out: None (default): in memory, nothing written. A folder: also write
+            ``out/<name>/`` (``run.mcap``, ``metrics.json``, figures) as ``analyzer run``.
+        progress: show the progress bar (on a terminal only).
+        figures: write the PNG figures (default: when ``out`` is given).
+        codegen: use generated, compiled C for the model (default) or interpreted CasADi.
+
+    Raises:
+        CaseError: the case is invalid (nothing is written).
+        RunInterrupted: SIGINT/SIGTERM stopped the run (what ran is written).
+    """
+    from analyzer.simulation import run_case
+
+    if not isinstance(case, Case):
+        case = load_case(case)
+    result = run_case(
+        case,
+        None if out is None else Path(out),
+        codegen=codegen,
+        progress=progress,
+        figures=out is not None if figures is None else figures,
+    )
+    return Run(result.run, dict(result.metrics or {}), result.out_dir)
+
+
+def read_run(path: str | Path) -> Run:
+    """A logged run read back from its ``run.mcap``, metrics recomputed from the log.
+
+    Raises:
+        AnalyzerError: not a readable MCAP file.
+    """
+    from analyzer.log import read_run as read_log
+    from analyzer.simulation import run_metrics
+
+    data = read_log(Path(path))
+    return Run(data, run_metrics(data), Path(path).parent)
+
+
+__all__ = ["Run", "SolverSeries", "load_case", "read_run", "run"]
