@@ -43,7 +43,7 @@ from typing import Any
 
 from analyzer.activation import PROFILES
 from analyzer.case_table import CaseTable
-from analyzer.errors import CaseError
+from analyzer.errors import CaseError, did_you_mean
 from analyzer.stack import Stack, as_stack
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -138,7 +138,9 @@ def resolve_case_path(name_or_path: str | Path) -> Path:
     for candidate in (CASES_DIR / p, CASES_DIR / f"{p}.toml"):
         if candidate.is_file():
             return candidate
-    raise CaseError(p, "case", "an existing case file or the name of a case in cases/", str(p))
+    hint = did_you_mean(p.stem, (c.stem for c in list_cases()))
+    expected = "an existing case file or the name of a case in cases/ (see analyzer list)"
+    raise CaseError(p, "case", f"{expected}{f'; {hint}' if hint else ''}", str(p))
 
 
 def list_cases() -> list[Path]:
@@ -269,10 +271,12 @@ def _parse_schedule(
         for j, level in enumerate(stack):
             for n in level:
                 if n not in task_names:
+                    hint = did_you_mean(n, task_names)
                     raise CaseError(
                         file,
                         f"{key}.stack[{j}]",
-                        f"names of tasks defined in [[tasks]] ({sorted(task_names)})",
+                        f"names of tasks defined in [[tasks]] ({sorted(task_names)})"
+                        + (f" ({hint})" if hint else ""),
                         n,
                     )
                 if n in seen:

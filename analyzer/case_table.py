@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from analyzer.errors import CaseError
+from analyzer.errors import CaseError, did_you_mean
 
 REQUIRED: Any = object()
 """Default marker of :class:`CaseTable` getters: the key is required."""
@@ -84,7 +84,9 @@ class CaseTable:
         allowed = sorted(set(allowed))
         for name in sorted(self.data):
             if name not in allowed:
-                raise self.error(name, f"one of the keys {allowed} (unknown key)", name)
+                hint = did_you_mean(name, allowed)
+                hint = f"; {hint}" if hint else ""
+                raise self.error(name, f"one of the keys {allowed} (unknown key{hint})", name)
 
     def get(self, name: str, default: Any = REQUIRED) -> Any:
         """The raw entry ``name``; CaseError if it is missing and has no default."""
@@ -126,7 +128,8 @@ class CaseTable:
         if not isinstance(value, str) or not value:
             raise self.error(name, "a non-empty string", value)
         if choices is not None and value not in choices:
-            raise self.error(name, f"one of {sorted(choices)}", value)
+            hint = did_you_mean(value, choices)
+            raise self.error(name, f"one of {sorted(choices)}{f' ({hint})' if hint else ''}", value)
         return value
 
     def table(self, name: str) -> CaseTable:

@@ -15,6 +15,8 @@ from pathlib import Path
 from analyzer.errors import AnalyzerError
 
 DEFAULT_OUT = Path("results")
+LIST_HEADER = ("name", "level", "controller", "transition", "steps", "description")
+"""Columns of ``analyzer list``."""
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -44,12 +46,14 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="list the shipped cases")
 
-    cg = sub.add_parser(
+    # `analyzer codegen ...` is handed to codegen_main's own parser by main() before this
+    # parser runs (so that `analyzer codegen --help` is that parser's help); this entry
+    # only lists it in `analyzer --help`.
+    sub.add_parser(
         "codegen",
         help="export C code of a robot model (ROBOT or URDF) or of a case's controller step",
         add_help=False,
     )
-    cg.add_argument("args", nargs=argparse.REMAINDER)
     return p
 
 
@@ -65,7 +69,11 @@ def _common_run_flags(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``analyzer`` console script."""
-    args = _parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["codegen"]:  # its own parser: `codegen -h` prints that help, exit 0
+        args = argparse.Namespace(command="codegen", args=argv[1:])
+    else:
+        args = _parser().parse_args(argv)
     try:
         return _dispatch(args)
     except AnalyzerError as exc:
@@ -109,13 +117,16 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 def _cmd_list() -> int:
     from analyzer.case import list_cases, load_case
+    from analyzer.report.tables import text_table
 
+    rows = []
     for path in list_cases():
         try:
-            case = load_case(path)
-            print(f"{case.name:<34} {case.level:<12} {case.controller:<18} {case.description}")
+            c = load_case(path)
+            rows.append([c.name, c.level, c.controller, c.transition, str(c.steps), c.description])
         except AnalyzerError as exc:
-            print(f"{path.stem:<34} INVALID: {exc}")
+            rows.append([path.stem, "-", "-", "-", "-", f"INVALID: {exc}"])
+    print(text_table(LIST_HEADER, rows), end="")
     return 0
 
 

@@ -6,8 +6,51 @@ attributes, and a message that names them, so the CLI can print it on one line.
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
+
+MAX_SUGGESTIONS = 3  # closest matches named in an "unknown name" message
+SUGGESTION_CUTOFF = 0.5  # difflib similarity ratio in [0, 1] below which a name is not offered
+
+
+def plain(value: Any) -> Any:
+    """``value`` with numpy scalars and arrays turned into plain Python numbers and lists.
+
+    Error messages print values with ``repr``; ``[np.float64(0.0), ...]`` (numpy >= 2)
+    reads worse than ``[0.0, ...]``. Lists, tuples and dicts are converted recursively;
+    anything else is returned unchanged.
+    """
+    if hasattr(value, "tolist") and callable(value.tolist):  # numpy scalar or array
+        return plain(value.tolist())
+    if isinstance(value, list | tuple):
+        return type(value)(plain(v) for v in value)
+    if isinstance(value, Mapping):
+        return {k: plain(v) for k, v in value.items()}
+    return value
+
+
+def closest_names(name: str, known: Iterable[str]) -> list[str]:
+    """Up to :data:`MAX_SUGGESTIONS` names of ``known`` closest to ``name`` (difflib).
+
+    Compared case-insensitively, best first; empty when nothing is similar enough.
+    """
+    known = list(known)
+    lowered = {k.lower(): k for k in known}
+    matches = difflib.get_close_matches(
+        str(name).lower(), list(lowered), n=MAX_SUGGESTIONS, cutoff=SUGGESTION_CUTOFF
+    )
+    return [lowered[m] for m in matches]
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``"did you mean 'ee'?"`` (or ``"'a' or 'b'"``) for an unknown ``name``; ``""`` if
+    no known name is close."""
+    matches = closest_names(name, known)
+    if not matches:
+        return ""
+    return "did you mean " + " or ".join(repr(m) for m in matches) + "?"
 
 
 class AnalyzerError(Exception):
@@ -30,7 +73,7 @@ class CaseError(AnalyzerError):
         self.expected = expected
         self.value = value
         where = f"{self.file}: " if self.file else ""
-        got = "" if value is None else f", got {value!r}"
+        got = "" if value is None else f", got {plain(value)!r}"
         super().__init__(f"{where}{key}: expected {expected}{got}")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -117,3 +118,24 @@ def test_two_cases_with_one_name_are_refused():
     case = load_case("planar_insertion_idv")
     with pytest.raises(CaseError, match="name"):
         check_unique_names([case, case])
+
+
+def test_misspelt_case_and_stack_names_get_the_closest_matches():
+    with pytest.raises(CaseError, match="did you mean 'planar_insertion_idv'"):
+        load_case("planar_insertion_idvv")
+    raw = base_case()
+    raw["schedule"][1]["stack"] = [["ee"], ["lnk2"]]
+    with pytest.raises(CaseError, match="did you mean 'link2'") as info:
+        parse_case(raw, PLANAR)
+    assert info.value.key == "schedule[1].stack[1]"
+
+
+def test_initial_q_errors_print_plain_numbers():
+    case = load_case("planar_insertion_idv")
+    from analyzer.simulation import prepare
+
+    short = dataclasses.replace(case, initial_q=case.initial_q[:2])
+    with pytest.raises(CaseError) as info:
+        prepare(short, codegen=False)
+    assert info.value.key == "initial.q"
+    assert str(info.value).endswith("got [0.3, 0.6]") and "np.float64" not in str(info.value)

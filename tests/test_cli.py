@@ -90,3 +90,26 @@ def test_run_then_report_side_by_side(tmp_path):
 def test_report_on_missing_file_is_a_clear_error(tmp_path):
     res = analyzer("report", str(tmp_path / "nope.mcap"))
     assert res.returncode == 2 and "nope.mcap" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_list_has_a_header_and_one_row_per_case():
+    lines = analyzer("list").stdout.splitlines()
+    assert lines[0].split() == ["name", "level", "controller", "transition", "steps", "description"]
+    assert set(lines[1].replace(" ", "")) == {"-"}
+    rows = {line.split()[0]: line.split() for line in lines[2:]}
+    assert set(rows) == {p.stem for p in (ROOT / "cases").glob("*.toml")}
+    assert rows["planar_insertion_idv"][1:5] == ["velocity", "idv", "idv", "20000"]
+
+
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_codegen_help_exits_0_like_every_subcommand(flag):
+    res = analyzer("codegen", flag)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("usage: analyzer codegen")
+    assert "--out" in res.stdout and "ROBOT_OR_URDF_OR_CASE" in res.stdout
+
+
+def test_codegen_without_arguments_is_a_usage_error():
+    res = analyzer("codegen")
+    assert res.returncode == 2
+    assert "required" in res.stderr and "ROBOT_OR_URDF_OR_CASE" in res.stderr

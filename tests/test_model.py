@@ -350,3 +350,22 @@ def test_missing_file_raises_model_error(tmp_path):
     with pytest.raises(ModelError) as err:
         RobotModel.from_urdf(path)
     assert str(path) in str(err.value) and "file" in str(err.value)
+
+
+def test_unknown_frame_names_the_closest_and_the_leaf_frames():
+    model = RobotModel.from_urdf(ROOT / "robots" / "panda.urdf")
+    assert model.leaf_frame_names == ("link3_point", "link5_point", "ee")
+    with pytest.raises(ModelError) as info:
+        model.frame_pose("panda_lnik8")
+    message = str(info.value)
+    assert "did you mean 'panda_link8'" in message
+    assert "leaf frames: 'link3_point', 'link5_point', 'ee'" in message
+    assert "all frames: 'panda_link0', 'panda_link1'" in message and "..." not in message
+
+
+@pytest.mark.parametrize("robot", ["panda", "planar3"])
+def test_leaf_frame_names_equal_the_codegen_default_frames(robot):
+    from analyzer.codegen import leaf_frames
+
+    model = RobotModel.from_urdf(ROOT / "robots" / f"{robot}.urdf")
+    assert model.leaf_frame_names == leaf_frames(model)

@@ -673,7 +673,7 @@ FP = {"name": "ee", "type": "frame_position", "frame": "ee", "target": [0.3, 0.0
         ({**FP, "target": [0.3, 0.0], "axes": "xyz"}, "velocity", "tasks[2].target", "3 numbers"),
         ({**FP, "axes": "xw"}, "velocity", "tasks[2].axes", "xyz"),
         ({**FP, "type": "hover"}, "velocity", "tasks[2].type", "frame_position"),
-        ({**FP, "frame": "tool0"}, "velocity", "tasks[2].frame", "panda_link0"),
+        ({**FP, "frame": "tool0"}, "velocity", "tasks[2].frame", "leaf frames: "),
         (
             {"name": "j", "type": "joint_position", "joints": ["elbow"], "target": [0]},
             "velocity",
@@ -835,3 +835,38 @@ def test_every_registered_type_builds_from_a_minimal_table(panda):
         assert isinstance(task, TASK_TYPES[kind])
         assert task.weight == 1.0 and task.activation is None
         assert (task.gains.kp, task.gains.kd) == (100.0, 20.0)  # documented defaults
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "words"),
+    [
+        ({**FP, "frame": "panda_lnk8"}, "tasks[2].frame", "did you mean 'panda_link8'"),
+        ({**FP, "frame": "EE"}, "tasks[2].frame", "did you mean 'ee'"),
+        ({**FP, "type": "frame_positon"}, "tasks[2].type", "did you mean 'frame_position'"),
+        ({**FP, "frme": "ee"}, "tasks[2].frme", "did you mean 'frame'"),
+        (
+            {"name": "j", "type": "joint_position", "joints": ["panda_jiont4"], "target": [0]},
+            "tasks[2].joints",
+            "did you mean 'panda_joint4'",
+        ),
+        (
+            {"name": "j", "type": "joint_position", "joint": [0], "target": [0]},
+            "tasks[2].joint",
+            "did you mean 'joints'",
+        ),
+    ],
+)
+def test_misspelt_names_get_the_closest_matches(panda, table, key, words):
+    with pytest.raises(CaseError) as info:
+        task_from_table(table, "tasks[2]", Path("cases/x.toml"), panda, "velocity")
+    assert info.value.key == key
+    assert words in str(info.value)
+
+
+def test_unknown_frame_lists_every_leaf_frame_not_a_truncated_list(panda):
+    with pytest.raises(CaseError) as info:
+        task_from_table({**FP, "frame": "tool0"}, "tasks[0]", None, panda, "velocity")
+    message = str(info.value)
+    for leaf in ("link3_point", "link5_point", "ee"):
+        assert repr(leaf) in message
+    assert "..." not in message

@@ -26,7 +26,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from analyzer.errors import ModelError
+from analyzer.errors import ModelError, did_you_mean
 from analyzer.model import spatial as sp
 from analyzer.model.tree import WORLD, KinematicTree, TreeFrame, build_tree
 from analyzer.model.urdf import UrdfRobot, parse_urdf
@@ -66,6 +66,8 @@ class RobotModel:
         effort_limit: (nq,) N m or N.
         link_names: every URDF link, depth-first from the root (Pinocchio's frame order).
         frame_names: every frame that :meth:`frame_pose` and friends accept (the links).
+        leaf_frame_names: the frames without child joints (end effectors, tool and
+            point frames), in the order of ``frame_names``.
         visuals: visual geometry of every link, in URDF order.
     """
 
@@ -83,6 +85,8 @@ class RobotModel:
         self.effort_limit = _readonly([j.effort for j in joints])
         self.link_names = tuple(f.name for f in tree.frames)
         self.frame_names = self.link_names
+        leaves = {link.name for link in robot.links if not robot.child_joints(link.name)}
+        self.leaf_frame_names = tuple(f for f in self.frame_names if f in leaves)
         self.visuals: tuple[Visual, ...] = tuple(v for link in robot.links for v in link.visuals)
         self._frames = {f.name: f for f in tree.frames}
         self._cache: dict[tuple[str, ...], ca.Function] = {}
@@ -176,16 +180,25 @@ class RobotModel:
     # Construction helpers.
     # ----------------------------------------------------------------------------------
 
+    def frame_hint(self, name: str) -> str:
+        """What an unknown frame ``name`` should have been, for error messages.
+
+        The closest frame names (difflib) first, then the leaf frames (where end effectors
+        and tools are), then every frame, never truncated: ``"a frame of robot 'panda'
+        (did you mean 'ee'? leaf frames: 'link3_point', 'ee'; all frames: ...)"``.
+        """
+        hint = did_you_mean(name, self.frame_names)
+        leaves = ", ".join(repr(n) for n in self.leaf_frame_names)
+        every = ", ".join(repr(n) for n in self.frame_names)
+        head = f"{hint} " if hint else ""
+        return f"a frame of robot {self.name!r} ({head}leaf frames: {leaves}; all frames: {every})"
+
     def _frame(self, name: str) -> TreeFrame:
-        """The frame called ``name`` or a ModelError listing known frames."""
+        """The frame called ``name`` or a ModelError naming the closest and the leaf frames."""
         try:
             return self._frames[name]
         except KeyError:
-            known = ", ".join(repr(n) for n in self.frame_names[:8])
-            more = f", ... ({len(self.frame_names)} in total)" if len(self.frame_names) > 8 else ""
-            raise ModelError(
-                self.path, f"frame {name!r}", f"a frame of robot {self.name!r}: {known}{more}"
-            ) from None
+            raise ModelError(self.path, f"frame {name!r}", self.frame_hint(name)) from None
 
     def _cached(self, key: tuple[str, ...], build: Callable[[], ca.Function]) -> ca.Function:
         if key not in self._cache:

@@ -6,10 +6,35 @@ both. Missing or None values print as ``-`` (e.g. a ratio without events).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 MISSING = "-"
+
+
+def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: str = "") -> str:
+    """Plain-text table: left-aligned columns two spaces apart, a header and a rule.
+
+    The last column is not padded (long descriptions run on without trailing blanks).
+    """
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+
+    def line(cells: Sequence[str]) -> str:
+        padded = [f"{c!s:<{w}}" for c, w in zip(cells[:-1], widths[:-1], strict=True)]
+        return (indent + "  ".join([*padded, str(cells[-1])])).rstrip()
+
+    rule = ["-" * w for w in widths[:-1]] + ["-" * len(str(header[-1]))]
+    return "\n".join([line(header), line(rule), *(line(r) for r in rows)]) + "\n"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A Markdown table (``|`` inside cells is escaped)."""
+
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+
+    rule = "|" + "---|" * len(header)
+    return "\n".join([line(header), rule, *(line(r) for r in rows)]) + "\n"
 
 
 def _get(m: Mapping[str, Any], *keys: str) -> Any:
@@ -88,14 +113,11 @@ def compare_table(metrics_by_name: Mapping[str, Mapping[str, Any]]) -> str:
         metrics_by_name: run label -> metrics dict (:func:`analyzer.metrics.compute_metrics`).
     """
     names = list(metrics_by_name)
-    lines = [
-        "| metric | " + " | ".join(names) + " |",
-        "|---|" + "---|" * len(names),
+    rows = [
+        [label, *(cell(metrics_by_name[n]).replace("|", "/") for n in names)]
+        for label, cell in ROWS
     ]
-    for label, cell in ROWS:
-        cells = [cell(metrics_by_name[n]).replace("|", "/") for n in names]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    return markdown_table(["metric", *names], rows)
 
 
 def format_metrics_summary(metrics: Mapping[str, Any]) -> str:

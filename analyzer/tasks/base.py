@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from analyzer.case_table import CaseTable
-from analyzer.errors import CaseError
+from analyzer.errors import CaseError, did_you_mean
 from analyzer.targets import Target
 from analyzer.tasks.state_activation import Activation, Singular
 
@@ -204,12 +204,15 @@ class FrameKinematics:
 
 
 def frame_name(table: CaseTable, key: str, model: Any) -> str:
-    """Entry ``key`` of the table as a frame of the model (CaseError lists a few known)."""
+    """Entry ``key`` of the table as a frame of the model.
+
+    Raises:
+        CaseError: unknown frame; the message names the closest frames and the leaf
+            frames (:meth:`analyzer.model.RobotModel.frame_hint`).
+    """
     name = table.string(key)
-    known = list(model.frame_names)
-    if name not in known:
-        shown = ", ".join(known[:8]) + (", ..." if len(known) > 8 else "")
-        raise table.error(key, f"a frame of the robot ({shown})", name)
+    if name not in model.frame_names:
+        raise table.error(key, model.frame_hint(name), name)
     return name
 
 
@@ -224,7 +227,9 @@ def joint_index(table: CaseTable, key: str, value: Any, model: Any) -> int:
         return names.index(value)
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names):
         return value
-    raise table.error(key, f"a joint name or index in 0..{len(names) - 1} of {names}", value)
+    hint = did_you_mean(value, names) if isinstance(value, str) else ""
+    expected = f"a joint name or index in 0..{len(names) - 1} of {names}"
+    raise table.error(key, f"{expected}{f' ({hint})' if hint else ''}", value)
 
 
 @dataclass(frozen=True, kw_only=True)
