@@ -210,7 +210,27 @@ def test_priority_violation_only_where_fully_active():
 def test_priority_violation_without_truncated_residuals():
     tasks = {"ee": series(np.ones(K), residual=np.ones(K), truncated=np.full(K, np.nan))}
     pv = compute_metrics(make_run(ramp(), tasks=tasks))["priority_violation"]["ee"]
-    assert pv == {"max": None, "mean": None, "steps": 0}
+    assert pv["max"] is None and pv["mean"] is None and pv["steps"] == 0
+    assert pv["reason"].startswith("no truncated-cascade residual logged")
+
+
+def test_priority_violation_says_why_it_is_null():
+    t = times()
+    res = np.zeros(K)
+    level = np.zeros(K, dtype=int)
+    tasks = {
+        "weak": series(0.048 * np.sin(np.pi * t / t[-1]), residual=res),  # peaks at 0.048
+        "out": series(np.ones(K), level=-1, residual=res),
+        "during": series(np.where((t >= 1.0) & (t <= 1.3), 1.0, 0.5), level=level, residual=res),
+        "ok": series(np.ones(K), residual=res),
+    }
+    run = make_run(ramp(), tasks=tasks, schedule=stack_change(1.0, 0.3))
+    pv = compute_metrics(run)["priority_violation"]
+    assert pv["weak"]["reason"] == "never fully active (max activation 0.048)"
+    assert pv["out"]["reason"] == "never in the stack"
+    assert pv["during"]["reason"] == "fully active only during schedule events"
+    in_event = (t >= 1.0 - 1e-9) & (t <= 1.3 + 1e-9)
+    assert "reason" not in pv["ok"] and pv["ok"]["steps"] == K - int(in_event.sum())
 
 
 def test_timing_statistics_of_uniform_integers():

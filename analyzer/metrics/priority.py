@@ -34,6 +34,35 @@ def schedule_in_progress(t: np.ndarray, events: Iterable[Event]) -> np.ndarray:
     return mask
 
 
+def unavailable_reason(
+    level: np.ndarray, activation: np.ndarray, in_event: np.ndarray, violation: np.ndarray
+) -> str:
+    """Why a task has no step where its priority violation can be measured.
+
+    The conditions of the module docstring are checked in order, and the first one that
+    no step meets is named: in the stack, fully active (with the largest activation
+    reached in the stack), outside schedule events, both residuals logged.
+
+    Args:
+        level: (K,) level of the task (-1 = not in the stack).
+        activation: (K,) activation in [0, 1].
+        in_event: (K,) mask of the steps during a schedule event.
+        violation: (K,) ``residual − truncated_residual`` (NaN where not logged).
+    """
+    in_stack = np.asarray(level) >= 0
+    if not in_stack.any():
+        return "never in the stack"
+    act = np.asarray(activation, dtype=float)[in_stack]
+    if not np.isfinite(act).any():
+        return "no activation logged"
+    full = in_stack & (np.asarray(activation, dtype=float) >= 1.0 - ACTIVATION_TOL)
+    if not full.any():
+        return f"never fully active (max activation {np.nanmax(act):.3g})"
+    if not (full & ~in_event).any():
+        return "fully active only during schedule events"
+    return "no truncated-cascade residual logged (the controller does not compute one)"
+
+
 def priority_violation(tasks: Mapping[str, Any], in_event: np.ndarray) -> dict[str, dict[str, Any]]:
     """Per task ``{max, mean, steps}`` of ``residual − truncated_residual`` where fully active.
 
@@ -43,16 +72,20 @@ def priority_violation(tasks: Mapping[str, Any], in_event: np.ndarray) -> dict[s
 
     Returns:
         ``max``/``mean`` are None when the task has no fully active step with both
-        residuals; ``steps`` counts the steps used.
+        residuals, and the entry then has a ``reason`` (:func:`unavailable_reason`, e.g.
+        ``"never fully active (max activation 0.048)"``); ``steps`` counts the steps used.
     """
     out = {}
     for name, s in tasks.items():
         v = np.asarray(s.residual, dtype=float) - np.asarray(s.truncated_residual, dtype=float)
         active = np.asarray(s.activation, dtype=float) >= 1.0 - ACTIVATION_TOL
         mask = (np.asarray(s.level) >= 0) & active & ~in_event & np.isfinite(v)
-        out[name] = {
+        entry: dict[str, Any] = {
             "max": json_float(v[mask].max()) if mask.any() else None,
             "mean": json_float(v[mask].mean()) if mask.any() else None,
             "steps": int(mask.sum()),
         }
+        if not mask.any():
+            entry["reason"] = unavailable_reason(s.level, s.activation, in_event, v)
+        out[name] = entry
     return out
