@@ -1,4 +1,4 @@
-"""Command line: ``analyzer run | reproduce | report | list | codegen``.
+"""Command line: ``analyzer run | reproduce | report | list | tasks | codegen``.
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
@@ -46,6 +46,13 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="list the shipped cases")
 
+    tasks = sub.add_parser(
+        "tasks", help="task reference: every task type with its keys, defaults, units, levels"
+    )
+    tasks.add_argument(
+        "--markdown", action="store_true", help="print the README's Markdown table instead"
+    )
+
     # `analyzer codegen ...` is handed to codegen_main's own parser by main() before this
     # parser runs (so that `analyzer codegen --help` is that parser's help); this entry
     # only lists it in `analyzer --help`.
@@ -92,6 +99,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "list":
         return _cmd_list()
+    if args.command == "tasks":
+        from analyzer.tasks.reference import render_markdown, render_text
+
+        print(render_markdown() if args.markdown else render_text(), end="")
+        return 0
     if args.command == "run":
         return _cmd_run(args.cases, args)
     if args.command == "reproduce":

@@ -817,16 +817,20 @@ def test_bad_task_tables_name_the_key(panda, table, level, key, words):
     assert words in message
 
 
+MINIMAL = {
+    "frame_position": {"frame": "ee", "target": "initial"},
+    "frame_orientation": {"frame": "ee"},
+    "frame_pose": {"frame": "ee", "target": "initial"},
+    "posture": {},
+    "joint_position": {"joints": [0], "target": "initial"},
+    "joint_limit": {"joint": 0},
+    "obstacle_distance": {"frame": "ee", "center": [0.5, 0, 0.5], "radius": 0.1},
+}
+"""The required keys of every registered type, written by hand (not from the declarations)."""
+
+
 def test_every_registered_type_builds_from_a_minimal_table(panda):
-    minimal = {
-        "frame_position": {"frame": "ee", "target": "initial"},
-        "frame_orientation": {"frame": "ee"},
-        "frame_pose": {"frame": "ee", "target": "initial"},
-        "posture": {},
-        "joint_position": {"joints": [0], "target": "initial"},
-        "joint_limit": {"joint": 0},
-        "obstacle_distance": {"frame": "ee", "center": [0.5, 0, 0.5], "radius": 0.1},
-    }
+    minimal = MINIMAL
     assert set(minimal) == set(TASK_TYPES)
     for kind, table in minimal.items():
         task = task_from_table(
@@ -870,3 +874,90 @@ def test_unknown_frame_lists_every_leaf_frame_not_a_truncated_list(panda):
     for leaf in ("link3_point", "link5_point", "ee"):
         assert repr(leaf) in message
     assert "..." not in message
+
+
+# --------------------------------------------------------------------- key declarations
+
+
+def parse(panda, kind: str, level: str = "torque", **keys):
+    table = {"name": kind, "type": kind, **MINIMAL[kind], **keys}
+    return task_from_table(table, "tasks[0]", None, panda, level)
+
+
+@pytest.mark.parametrize("kind", sorted(MINIMAL))
+def test_declared_required_keys_are_the_ones_the_parser_requires(panda, kind):
+    declared = {k.name for k in TASK_TYPES[kind].table_keys() if k.required}
+    assert declared == {"name", "type", *MINIMAL[kind]}
+    for name in MINIMAL[kind]:
+        table = {"name": kind, "type": kind, **MINIMAL[kind]}
+        del table[name]
+        with pytest.raises(CaseError, match="missing") as info:
+            task_from_table(table, "tasks[0]", None, panda, "torque")
+        assert info.value.key == f"tasks[0].{name}"
+
+
+@pytest.mark.parametrize("kind", sorted(MINIMAL))
+def test_declared_number_constraints_are_enforced(panda, kind):
+    checked = [k for k in TASK_TYPES[kind].table_keys() if k.check]
+    assert checked, "every type has constrained numbers (weight at least)"
+    for key in checked:
+        bad = 0.0 if key.check == "positive" else -1.0
+        with pytest.raises(CaseError) as info:
+            parse(panda, kind, **{key.name: bad})
+        assert info.value.key == f"tasks[0].{key.name}"
+
+
+@pytest.mark.parametrize("kind", sorted(MINIMAL))
+def test_only_declared_keys_are_accepted(panda, kind):
+    names = {k.name for k in TASK_TYPES[kind].table_keys()}
+    every = {k.name for cls in TASK_TYPES.values() for k in cls.table_keys()}
+    for name in sorted(every - names):
+        with pytest.raises(CaseError, match="unknown key") as info:
+            parse(panda, kind, **{name: 1.0})
+        assert info.value.key == f"tasks[0].{name}"
+
+
+def test_declared_numeric_defaults_are_the_parsed_ones(panda):
+    jl = parse(panda, "joint_limit")
+    assert (jl.buffer, jl.acceleration_limit, jl.form) == (0.1, 10.0, "inequality")
+    assert jl.velocity_limit == panda.velocity_limit[0]  # "URDF velocity limit"
+    ob = parse(panda, "obstacle_distance")
+    assert (ob.d_ref, ob.buffer, ob.offset) == (0.15, 0.05, (0.0, 0.0, 0.0))
+    keys = {k.name: k for k in TASK_TYPES["obstacle_distance"].table_keys()}
+    assert (keys["d_ref"].default, keys["buffer"].default) == (ob.d_ref, ob.buffer)
+    assert keys["weight"].default == ob.weight and keys["gain"].default == ob.gains.gain
+
+
+def test_unknown_key_hint_says_what_the_close_key_must_be(panda):
+    with pytest.raises(CaseError) as info:
+        task_from_table(
+            {"name": "j", "type": "joint_position", "joint": [0], "target": [0]},
+            "tasks[0]",
+            None,
+            panda,
+            "velocity",
+        )
+    assert "did you mean 'joints' (list of joint names or 0-based indices)?" in str(info.value)
+
+
+def test_bad_target_value_says_a_list_of_n_numbers(panda):
+    with pytest.raises(CaseError, match="a list of 2 numbers") as info:
+        parse(panda, "frame_position", "velocity", axes="xy", target=0.5)
+    assert info.value.key == "tasks[0].target"
+
+
+def test_default_gains_at_the_torque_level_are_noted(panda):
+    from analyzer.tasks import task_notes
+
+    ee = parse(panda, "frame_position", gain=5.0)
+    assert (ee.gains.kp, ee.gains.kd) == (5.0, pytest.approx(4.4721, abs=1e-4))
+    assert ee.notes == (
+        "tasks.frame_position: kp = gain = 5 1/s², kd defaults to 2*sqrt(kp) = 4.47 1/s",
+    )
+    jl = parse(panda, "joint_limit", kp=400.0)
+    assert jl.notes == ("tasks.joint_limit: kd defaults to 2*sqrt(kp) = 40 1/s",)
+    quiet = parse(panda, "posture", kp=400.0, kd=30.0)
+    assert quiet.notes == ()
+    assert parse(panda, "posture", "velocity", gain=5.0).notes == ()  # λ only: nothing filled
+    assert task_notes([ee, quiet, jl]) == ee.notes + jl.notes
+    assert task_notes({"ee": ee}) == ee.notes

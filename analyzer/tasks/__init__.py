@@ -8,18 +8,19 @@ and one line in :data:`TASK_TYPES`. The contract is described in
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
-from analyzer.tasks.base import COMMON_KEYS, LEVELS, Task, TaskExpressions, check_level
+from analyzer.tasks.base import LEVELS, Task, TaskExpressions, check_level
 from analyzer.tasks.frame_orientation import FrameOrientation
 from analyzer.tasks.frame_pose import FramePose
 from analyzer.tasks.frame_position import FramePosition
 from analyzer.tasks.joint_limit import JointLimit
 from analyzer.tasks.joint_position import JointPosition
+from analyzer.tasks.keys import TYPE, TaskKey, check_task_keys
 from analyzer.tasks.obstacle_distance import ObstacleDistance
 from analyzer.tasks.posture import Posture
 from analyzer.tasks.state_activation import Activation, Singular
@@ -57,9 +58,22 @@ def task_from_table(
         raise CaseError(case_file, key_path, "a table [[tasks]]", table)
     reader = CaseTable(table, key_path, case_file)
     check_level(level, reader)
-    cls = TASK_TYPES[reader.string("type", choices=TASK_TYPES)]
-    reader.check_keys(COMMON_KEYS | cls.keys)
+    cls = TASK_TYPES[reader.string(TYPE.name, choices=TASK_TYPES)]
+    check_task_keys(reader, cls.table_keys())
     return cls.from_table(reader, model, level)
+
+
+def task_notes(tasks: Iterable[Task] | Mapping[str, Task]) -> tuple[str, ...]:
+    """The notes of every task (what defaults filled in), in order, for printing once.
+
+    Args:
+        tasks: tasks, or a mapping name -> task (e.g. ``Setup.tasks``).
+
+    Returns:
+        e.g. ``("tasks.ee: kp = gain = 5 1/s², kd defaults to 2*sqrt(kp) = 4.47 1/s",)``.
+    """
+    values = tasks.values() if isinstance(tasks, Mapping) else tasks
+    return tuple(note for task in values for note in task.notes)
 
 
 __all__ = [
@@ -69,5 +83,7 @@ __all__ = [
     "Singular",
     "Task",
     "TaskExpressions",
+    "TaskKey",
     "task_from_table",
+    "task_notes",
 ]

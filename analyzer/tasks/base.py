@@ -20,7 +20,9 @@ Control laws of equality tasks (:func:`tracking_law`), with ``x`` the task value
 
 Common keys of every task table: ``name`` (required), ``type`` (required), ``weight``
 (> 0, default 1.0, the task's weight within its level), ``activation`` (a state-driven
-activation, see :mod:`analyzer.tasks.state_activation`) and the gains above.
+activation, see :mod:`analyzer.tasks.state_activation`) and the gains above; every key is
+declared in :mod:`analyzer.tasks.keys` (``analyzer tasks`` prints them). When the gains of
+an acceleration/torque task are filled in by defaults, the task records it in ``notes``.
 """
 
 from __future__ import annotations
@@ -36,12 +38,20 @@ import numpy as np
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError, did_you_mean
 from analyzer.targets import Target
+from analyzer.tasks.keys import (
+    COMMON_KEYS,
+    DEFAULT_GAIN,
+    DEFAULT_KP,
+    GAIN,
+    KD,
+    KP,
+    LEVELS,
+    NAME,
+    WEIGHT,
+    TaskKey,
+    activation_key,
+)
 from analyzer.tasks.state_activation import Activation, Singular
-
-LEVELS = ("velocity", "acceleration", "torque")
-DEFAULT_GAIN = 10.0  # λ, 1/s (velocity level)
-DEFAULT_KP = 100.0  # k_p, 1/s² (acceleration/torque levels); k_d defaults to 2 sqrt(k_p)
-COMMON_KEYS = frozenset({"name", "type", "weight", "activation", "gain", "kp", "kd"})
 
 
 @dataclass(frozen=True)
@@ -82,11 +92,14 @@ class Gains:
         gain: λ in 1/s, used at the velocity level.
         kp: k_p in 1/s², used at the acceleration/torque levels.
         kd: k_d in 1/s, used at the acceleration/torque levels.
+        notes: what the defaults filled in at the acceleration/torque levels, e.g.
+            ``"kp = gain = 5 1/s², kd defaults to 2*sqrt(kp) = 4.47 1/s"`` (not compared).
     """
 
     gain: float = DEFAULT_GAIN
     kp: float = DEFAULT_KP
     kd: float = 2.0 * math.sqrt(DEFAULT_KP)
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     @classmethod
     def from_table(cls, table: CaseTable, level: str) -> Gains:
@@ -96,16 +109,21 @@ class Gains:
             CaseError: non-positive gain, or ``kp``/``kd`` given at the velocity level
                 (where they would be silently ignored).
         """
-        if level == "velocity":
-            for key in ("kp", "kd"):
-                if table.has(key):
-                    raise table.error(
-                        key, "no kp/kd at the velocity level (use gain, 1/s)", table.get(key)
-                    )
-        gain = table.number("gain", DEFAULT_GAIN, positive=True)
-        kp = table.number("kp", gain if table.has("gain") else DEFAULT_KP, positive=True)
-        kd = table.number("kd", 2.0 * math.sqrt(kp), nonnegative=True)
-        return cls(gain, kp, kd)
+        for key in (KP, KD):
+            if level not in key.levels and table.has(key.name):
+                raise table.error(
+                    key.name, "no kp/kd at the velocity level (use gain, 1/s)", table.get(key.name)
+                )
+        gain = GAIN.number(table)
+        kp = KP.number(table, gain if table.has(GAIN.name) else DEFAULT_KP)
+        kd = KD.number(table, 2.0 * math.sqrt(kp))  # critical damping of ë + kd ė + kp e = 0
+        notes = []
+        if level in KP.levels and not table.has(KP.name):
+            source = "gain" if table.has(GAIN.name) else "the default"
+            notes.append(f"kp = {source} = {kp:.3g} 1/s²")
+        if level in KD.levels and not table.has(KD.name):
+            notes.append(f"kd defaults to 2*sqrt(kp) = {kd:.3g} 1/s")
+        return cls(gain, kp, kd, (", ".join(notes),) if notes else ())
 
 
 def check_level(level: str, table: CaseTable | None = None) -> None:
@@ -250,12 +268,22 @@ class Task:
     activation: Activation | None = None
     singular: Singular | None = None
 
-    keys: ClassVar[frozenset[str]] = frozenset()
-    """Case keys of this task type beyond :data:`COMMON_KEYS`."""
+    keys: ClassVar[tuple[TaskKey, ...]] = ()
+    """Declared case keys of this task type beyond :data:`COMMON_KEYS` and ``activation``."""
     activation_kinds: ClassVar[frozenset[str]] = frozenset()
     """Activation kinds its signal can drive (empty: no signal, no activation table)."""
     equality: ClassVar[bool] = True
     """True when lower == upper (a property on types where it depends on the table)."""
+
+    @classmethod
+    def table_keys(cls) -> tuple[TaskKey, ...]:
+        """Every key a table of this type accepts: common, ``activation``, its own."""
+        return (*COMMON_KEYS, activation_key(cls.activation_kinds), *cls.keys)
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """What defaults filled in, each ``"tasks.<name>: ..."`` (printed once per run)."""
+        return tuple(f"tasks.{self.name}: {n}" for n in self.gains.notes)
 
     @property
     def dim(self) -> int:
@@ -293,7 +321,7 @@ class Task:
 def common_fields(table: CaseTable, level: str) -> dict[str, Any]:
     """``name``, ``gains`` and ``weight`` of a task table, as keyword arguments."""
     return {
-        "name": table.string("name"),
+        "name": NAME.string(table),
         "gains": Gains.from_table(table, level),
-        "weight": table.number("weight", 1.0, positive=True),
+        "weight": WEIGHT.number(table),
     }

@@ -33,10 +33,11 @@ from analyzer.tasks.base import (
     tracking_law,
     with_manipulability_signal,
 )
+from analyzer.tasks.keys import ORIENTATION, RPY, SINGULAR, frame_key
 from analyzer.tasks.orientation import matrix_rpy, orientation_error, rpy_matrix
 from analyzer.tasks.state_activation import parse_activation, parse_singular
 
-ORIENTATION_KEYS = frozenset({"orientation", "rpy"})
+ORIENTATION_KEYS = (ORIENTATION, RPY)
 
 
 def orientation_part(
@@ -53,14 +54,14 @@ def orientation_part(
 
 def parse_orientation(table: CaseTable) -> tuple[float, float, float] | None:
     """``rpy = [r, p, y]`` (rad) or ``orientation = "initial"`` (None, the default)."""
-    if table.has("rpy") and table.has("orientation"):
+    if table.has(RPY.name) and table.has(ORIENTATION.name):
         raise table.error(
-            "rpy", 'either rpy or orientation = "initial", not both', table.get("rpy")
+            RPY.name, 'either rpy or orientation = "initial", not both', table.get(RPY.name)
         )
-    if table.has("rpy"):
-        r, p, y = table.vector("rpy", 3)
+    if table.has(RPY.name):
+        r, p, y = table.vector(RPY.name, 3)
         return float(r), float(p), float(y)
-    table.string("orientation", choices=("initial",), default="initial")
+    ORIENTATION.string(table)
     return None
 
 
@@ -76,7 +77,7 @@ class FrameOrientation(Task):
     frame: str
     rpy: tuple[float, float, float] | None = None
 
-    keys = frozenset({"frame", "singular"}) | ORIENTATION_KEYS
+    keys = (frame_key(), *ORIENTATION_KEYS, SINGULAR)
     activation_kinds = frozenset({"manipulability"})
 
     @property

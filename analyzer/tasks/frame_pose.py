@@ -33,9 +33,11 @@ from analyzer.tasks.frame_orientation import (
     parse_orientation,
 )
 from analyzer.tasks.frame_position import AXES, parse_position_target, position_part
+from analyzer.tasks.keys import SINGULAR, TaskKey, frame_key, target_type
 from analyzer.tasks.state_activation import parse_activation, parse_singular
 
 _POSITION_PARAMS = 9  # [x_d; ẋ_d; ẍ_d] of the 3-D position
+TARGET = TaskKey("target", target_type("3"), unit="m", meaning="reference of the frame origin")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,7 +48,7 @@ class FramePose(Task):
     target: Target
     rpy: tuple[float, float, float] | None = None
 
-    keys = frozenset({"frame", "target", "singular"}) | ORIENTATION_KEYS
+    keys = (frame_key(), TARGET, *ORIENTATION_KEYS, SINGULAR)
     activation_kinds = frozenset({"manipulability"})
 
     @property

@@ -29,9 +29,17 @@ from analyzer.tasks.base import (
     tracking_expressions,
     with_manipulability_signal,
 )
+from analyzer.tasks.keys import SINGULAR, TaskKey, frame_key, target_type
 from analyzer.tasks.state_activation import parse_activation, parse_singular
 
 AXES = "xyz"
+AXES_KEY = TaskKey(
+    "axes",
+    'distinct letters of "xyz"',
+    AXES,
+    meaning='world axes of the frame origin tracked (a planar task sets "xy")',
+)
+TARGET = TaskKey("target", target_type("len(axes)"), unit="m", meaning="reference of the origin")
 
 
 def position_part(
@@ -63,7 +71,7 @@ class FramePosition(Task):
     target: Target
     axes: str = AXES
 
-    keys = frozenset({"frame", "target", "axes", "singular"})
+    keys = (frame_key(), TARGET, AXES_KEY, SINGULAR)
     activation_kinds = frozenset({"manipulability"})
 
     @property
@@ -89,9 +97,9 @@ class FramePosition(Task):
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> FramePosition:
         """Parse a ``frame_position`` table."""
-        axes = table.string("axes", default=AXES)
+        axes = AXES_KEY.string(table)
         if len(set(axes)) != len(axes) or not set(axes) <= set(AXES):
-            raise table.error("axes", 'distinct letters of "xyz", e.g. "xy"', axes)
+            raise table.error("axes", f'{AXES_KEY.type}, e.g. "xy"', axes)
         return cls(
             **common_fields(table, level),
             frame=frame_name(table, "frame", model),

@@ -39,11 +39,54 @@ import casadi as ca
 
 from analyzer.case_table import CaseTable
 from analyzer.tasks.base import Task, TaskExpressions, common_fields, joint_index, tracking_law
+from analyzer.tasks.keys import ACCELERATION_LEVELS, TaskKey
 from analyzer.tasks.state_activation import parse_activation
 
 FORMS = ("inequality", "equality")
 DEFAULT_BUFFER = 0.1  # α, rad
 DEFAULT_ACCELERATION_LIMIT = 10.0  # default joint acceleration bound, rad/s²
+
+JOINT = TaskKey("joint", "joint name or 0-based index", meaning="the limited joint")
+LOWER = TaskKey(
+    "lower", "number", None, "URDF lower limit", unit="rad", meaning="lower joint limit"
+)
+UPPER = TaskKey(
+    "upper", "number", None, "URDF upper limit", unit="rad", meaning="upper joint limit"
+)
+BUFFER = TaskKey(
+    "buffer",
+    "number > 0, < half the range",
+    DEFAULT_BUFFER,
+    unit="rad",
+    check="positive",
+    meaning="α: the task acts inside [lower + α, upper - α]",
+)
+FORM = TaskKey(
+    "form",
+    f"one of {list(FORMS)}",
+    "inequality",
+    choices=FORMS,
+    meaning="Kim 2019 eq. (19) bounds, or the Lee 2012 equality push to the border",
+)
+VELOCITY_LIMIT = TaskKey(
+    "velocity_limit",
+    "number > 0",
+    default=None,
+    default_doc="URDF velocity limit",
+    unit="rad/s",
+    levels=("velocity",),
+    check="positive",
+    meaning="velocity bound away from the buffer (inequality form)",
+)
+ACCELERATION_LIMIT = TaskKey(
+    "acceleration_limit",
+    "number > 0",
+    DEFAULT_ACCELERATION_LIMIT,
+    unit="rad/s²",
+    levels=ACCELERATION_LEVELS,
+    check="positive",
+    meaning="acceleration bound away from the buffer (inequality form)",
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,9 +101,7 @@ class JointLimit(Task):
     velocity_limit: float
     acceleration_limit: float = DEFAULT_ACCELERATION_LIMIT
 
-    keys = frozenset(
-        {"joint", "lower", "upper", "buffer", "form", "velocity_limit", "acceleration_limit"}
-    )
+    keys = (JOINT, LOWER, UPPER, BUFFER, FORM, VELOCITY_LIMIT, ACCELERATION_LIMIT)
     activation_kinds = frozenset({"joint_limit_buffer"})
 
     @property
@@ -95,15 +136,15 @@ class JointLimit(Task):
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> JointLimit:
         """Parse a ``joint_limit`` table."""
-        joint = joint_index(table, "joint", table.get("joint"), model)
-        lower = _limit(table, "lower", float(model.lower[joint]))
-        upper = _limit(table, "upper", float(model.upper[joint]))
+        joint = joint_index(table, JOINT.name, table.get(JOINT.name), model)
+        lower = _limit(table, LOWER, float(model.lower[joint]))
+        upper = _limit(table, UPPER, float(model.upper[joint]))
         if not upper > lower:
-            raise table.error("upper", f"a limit > lower = {lower} rad", upper)
-        buffer = table.number("buffer", DEFAULT_BUFFER, positive=True)
+            raise table.error(UPPER.name, f"a limit > lower = {lower} rad", upper)
+        buffer = BUFFER.number(table)
         if not 2.0 * buffer < upper - lower:
             raise table.error(
-                "buffer", f"a buffer < half the range ({0.5 * (upper - lower):g} rad)", buffer
+                BUFFER.name, f"a buffer < half the range ({0.5 * (upper - lower):g} rad)", buffer
             )
         return cls(
             **common_fields(table, level),
@@ -111,21 +152,17 @@ class JointLimit(Task):
             lower=lower,
             upper=upper,
             buffer=buffer,
-            form=table.string("form", choices=FORMS, default="inequality"),
-            velocity_limit=table.number(
-                "velocity_limit", float(model.velocity_limit[joint]), positive=True
-            ),
-            acceleration_limit=table.number(
-                "acceleration_limit", DEFAULT_ACCELERATION_LIMIT, positive=True
-            ),
+            form=FORM.string(table),
+            velocity_limit=VELOCITY_LIMIT.number(table, float(model.velocity_limit[joint])),
+            acceleration_limit=ACCELERATION_LIMIT.number(table),
             activation=parse_activation(
                 table, cls.activation_kinds, {"lower": lower, "upper": upper, "buffer": buffer}
             ),
         )
 
 
-def _limit(table: CaseTable, key: str, urdf_value: float) -> float:
-    value = table.number(key, urdf_value)
+def _limit(table: CaseTable, key: TaskKey, urdf_value: float) -> float:
+    value = key.number(table, urdf_value)
     if not math.isfinite(value):
-        raise table.error(key, "a finite limit in rad (the URDF joint has none)", None)
+        raise table.error(key.name, "a finite limit in rad (the URDF joint has none)", None)
     return value

@@ -24,7 +24,17 @@ from analyzer.tasks.base import (
     reference_parameters,
     tracking_expressions,
 )
+from analyzer.tasks.keys import TaskKey, target_type
 from analyzer.tasks.state_activation import parse_activation
+
+JOINTS = TaskKey(
+    "joints",
+    "list of joint names or 0-based indices",
+    meaning="the joints tracked, each at most once",
+)
+TARGET = TaskKey(
+    "target", target_type("len(joints)"), unit="rad or m", meaning="reference of the joints"
+)
 
 
 def joint_target(table: CaseTable, dim: int, default: Any = REQUIRED) -> Target:
@@ -39,7 +49,7 @@ class JointPosition(Task):
     joints: tuple[int, ...]
     target: Target
 
-    keys = frozenset({"joints", "target"})
+    keys = (JOINTS, TARGET)
 
     @property
     def dim(self) -> int:
@@ -64,12 +74,12 @@ class JointPosition(Task):
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> JointPosition:
         """Parse a ``joint_position`` table."""
-        raw = table.get("joints")
+        raw = table.get(JOINTS.name)
         if not isinstance(raw, list) or not raw:
-            raise table.error("joints", "a non-empty list of joint names or indices", raw)
-        joints = tuple(joint_index(table, "joints", j, model) for j in raw)
+            raise table.error(JOINTS.name, f"a non-empty {JOINTS.type}", raw)
+        joints = tuple(joint_index(table, JOINTS.name, j, model) for j in raw)
         if len(set(joints)) != len(joints):
-            raise table.error("joints", "each joint at most once", raw)
+            raise table.error(JOINTS.name, "each joint at most once", raw)
         return cls(
             **common_fields(table, level),
             joints=joints,

@@ -45,10 +45,53 @@ from analyzer.tasks.base import (
     frame_name,
     tracking_law,
 )
+from analyzer.tasks.keys import TaskKey, frame_key
 from analyzer.tasks.state_activation import parse_activation
 
 DEFAULT_D_REF = 0.15  # m, Kim 2019 Sec. V-B
 DEFAULT_BUFFER = 0.05  # m, Kim 2019 Sec. V-B
+
+FRAME = frame_key(meaning="robot point (its origin), or the segment's first end")
+FRAME_END = frame_key(
+    "frame_end",
+    meaning="second end of a robot segment",
+    default=None,
+    default_doc="none (a point)",
+)
+OFFSET = TaskKey(
+    "offset",
+    "list of 3 numbers",
+    default=None,
+    default_doc="[0, 0, 0]",
+    unit="m",
+    meaning="point in the frame (not with frame_end)",
+)
+CENTER = TaskKey("center", "list of 3 numbers", unit="m", meaning="sphere centre, or capsule end")
+CENTER_END = TaskKey(
+    "center_end",
+    "list of 3 numbers",
+    default=None,
+    default_doc="none (a sphere)",
+    unit="m",
+    meaning="second end of a capsule axis",
+)
+RADIUS = TaskKey("radius", "number >= 0", unit="m", check="nonnegative", meaning="obstacle radius")
+D_REF = TaskKey(
+    "d_ref",
+    "number >= 0",
+    DEFAULT_D_REF,
+    unit="m",
+    check="nonnegative",
+    meaning="distance threshold d_ref (Kim 2019 eq. (24))",
+)
+BUFFER = TaskKey(
+    "buffer",
+    "number > 0",
+    DEFAULT_BUFFER,
+    unit="m",
+    check="positive",
+    meaning="α_c: the lower bound pushes d towards d_ref + α_c",
+)
 _TINY = 1e-12
 
 
@@ -134,9 +177,7 @@ class ObstacleDistance(Task):
     d_ref: float = DEFAULT_D_REF
     buffer: float = DEFAULT_BUFFER
 
-    keys = frozenset(
-        {"frame", "frame_end", "offset", "center", "center_end", "radius", "d_ref", "buffer"}
-    )
+    keys = (FRAME, FRAME_END, OFFSET, CENTER, CENTER_END, RADIUS, D_REF, BUFFER)
     activation_kinds = frozenset({"distance"})
     equality = False
 
@@ -182,27 +223,29 @@ class ObstacleDistance(Task):
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> ObstacleDistance:
         """Parse an ``obstacle_distance`` table."""
-        frame_end = frame_name(table, "frame_end", model) if table.has("frame_end") else None
-        if frame_end is not None and table.has("offset"):
+        has_end = table.has(FRAME_END.name)
+        frame_end = frame_name(table, FRAME_END.name, model) if has_end else None
+        if frame_end is not None and table.has(OFFSET.name):
             raise table.error(
-                "offset", "no offset on a segment (frame and frame_end)", table.get("offset")
+                OFFSET.name, "no offset on a segment (frame and frame_end)", table.get(OFFSET.name)
             )
-        center = _xyz(table, "center")
-        center_end = _xyz(table, "center_end") if table.has("center_end") else None
+        center = _xyz(table, CENTER.name)
+        center_end = _xyz(table, CENTER_END.name) if table.has(CENTER_END.name) else None
         if center_end is not None and np.allclose(center, center_end):
             raise table.error(
-                "center_end", "a point different from center (a capsule axis)", list(center_end)
+                CENTER_END.name, "a point different from center (a capsule axis)", list(center_end)
             )
-        d_ref = table.number("d_ref", DEFAULT_D_REF, nonnegative=True)
-        buffer = table.number("buffer", DEFAULT_BUFFER, positive=True)
+        d_ref = D_REF.number(table)
+        buffer = BUFFER.number(table)
+        offset = _xyz(table, OFFSET.name) if table.has(OFFSET.name) else (0.0, 0.0, 0.0)
         return cls(
             **common_fields(table, level),
-            frame=frame_name(table, "frame", model),
+            frame=frame_name(table, FRAME.name, model),
             frame_end=frame_end,
-            offset=_xyz(table, "offset") if table.has("offset") else (0.0, 0.0, 0.0),
+            offset=offset,
             center=center,
             center_end=center_end,
-            radius=table.number("radius", nonnegative=True),
+            radius=RADIUS.number(table),
             d_ref=d_ref,
             buffer=buffer,
             activation=parse_activation(

@@ -24,7 +24,7 @@ ACTIVATION_KINDS: dict[str, tuple[Callable[..., float], tuple[str, ...]]] = {
 """Activation kind -> (function of (signal, **params) from analyzer.activation, its
 parameter names)."""
 
-_TASK_PROVIDED = frozenset({"lower", "upper"})  # always the task's own limits, never keys
+TASK_PROVIDED = frozenset({"lower", "upper"})  # always the task's own limits, never keys
 _NONNEGATIVE = frozenset({"w_min", "d_ref"})  # may be 0; every other parameter must be > 0
 
 
@@ -80,7 +80,7 @@ def _read_parameters(
     """
     values: dict[str, float] = {}
     for name in names:
-        if name in _TASK_PROVIDED:
+        if name in TASK_PROVIDED:
             values[name] = float(defaults[name])
         else:
             values[name] = table.number(
@@ -129,7 +129,7 @@ def parse_activation(
         )
     kind = table.string("type", choices=allowed)
     names = ACTIVATION_KINDS[kind][1]
-    table.check_keys(("type", *(n for n in names if n not in _TASK_PROVIDED)))
+    table.check_keys(("type", *(n for n in names if n not in TASK_PROVIDED)))
     values = _read_parameters(table, names, defaults or {})
     if kind == "joint_limit_buffer":
         half = 0.5 * (values["upper"] - values["lower"])
