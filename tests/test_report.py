@@ -18,7 +18,7 @@ DT = 0.01  # s
 STEPS = 201
 
 
-def log_run(path: Path, *, jump: float) -> None:
+def log_run(path: Path, *, jump: float, joint_names: list[str] | None = None) -> None:
     """A 2-D point task on a circle, a posture task inserted at t = 1 s over 0.3 s.
 
     ``jump`` is added to the command from t = 1.05 s on (0 = continuous transition).
@@ -31,6 +31,8 @@ def log_run(path: Path, *, jump: float) -> None:
             {"t": 1.0, "duration": 0.3, "stack": [["ee"], ["posture"]], "profile": "cubic"},
         ],
     }
+    if joint_names is not None:
+        case["joint_names"] = joint_names
     with RunLogger(
         path,
         case=case,
@@ -173,3 +175,67 @@ def test_summary_and_missing_values(runs):
     text = format_metrics_summary(partial)
     assert "- (no events)" in text
     assert "steps" in text and "None" not in text
+
+
+def legends_of(run, out: Path, monkeypatch) -> dict[str, list[str]]:
+    """Legend texts of every figure of ``write_figures``, by file name."""
+    from analyzer.report import figures
+
+    seen: dict[str, list[str]] = {}
+    save = figures._save
+
+    def spy(fig, path):
+        texts = []
+        for ax in fig.axes:
+            legend = ax.get_legend()
+            texts += [t.get_text() for t in legend.get_texts()] if legend else []
+        seen[Path(path).name] = texts
+        return save(fig, path)
+
+    monkeypatch.setattr(figures, "_save", spy)
+    figures.write_figures(run, out)
+    return seen
+
+
+def test_joint_names_label_the_joint_and_command_plots(tmp_path, monkeypatch):
+    path = tmp_path / "named" / "run.mcap"
+    log_run(path, jump=0.0, joint_names=["shoulder", "elbow"])
+    run = read_run(path)
+    assert run.joint_names == ("shoulder", "elbow")
+    legends = legends_of(run, tmp_path / "fig", monkeypatch)
+    for name in ("joints.png", "command.png"):
+        assert legends[name][:2] == ["shoulder", "elbow"]
+        assert "event window (event + 0.2 s)" in legends[name] and "event start" in legends[name]
+    assert "event window (event + 0.2 s)" in legends["activation.png"]
+
+
+def test_without_logged_joint_names_the_labels_are_indices(runs, tmp_path, monkeypatch):
+    run, _ = runs["smooth"]
+    assert run.joint_names == ()
+    legends = legends_of(run, tmp_path / "fig", monkeypatch)
+    assert legends["joints.png"][:2] == ["q[0]", "q[1]"]
+    assert legends["command.png"][:2] == ["u[0]", "u[1]"]
+
+
+def test_overlapping_curves_differ_in_style_and_width():
+    from analyzer.report.figures import WIDEST_LINE, line_style
+
+    styles = [line_style(i, 4) for i in range(4)]
+    assert len({(s["color"], s["ls"]) for s in styles}) == 4
+    widths = [s["lw"] for s in styles]
+    assert widths[0] == WIDEST_LINE and widths == sorted(widths, reverse=True)
+    assert widths[-1] < widths[0]  # the last curve drawn fits inside the first
+
+
+def test_timing_axis_is_set_by_the_steady_signal():
+    from analyzer.report.figures import timing_limit
+
+    steady = np.full(1000, 150e-6)  # s
+    steady[::10] = 200e-6  # p90 lies on the steady band
+    spikes = steady.copy()
+    spikes[[0, 500]] = 15e-3  # two first calls of 15 ms
+    top = timing_limit(spikes)
+    assert top == pytest.approx(4.0 * np.percentile(spikes, 90.0))
+    assert 150e-6 < top < 15e-3
+    assert timing_limit(steady) is None  # nothing to clip
+    assert timing_limit(np.full(3, np.nan)) is None

@@ -89,6 +89,8 @@ class RunData:
             else the case's ``level``; ``""`` when unknown).
         complete: False when the file had no valid index (read by a best-effort scan).
         attachments: names of the attachments (the URDF).
+        joint_names: names of the nq joints in the order of q (the ``joint_names`` key of
+            the ``analyzer.case`` metadata), empty when the log does not record them.
     """
 
     path: Path
@@ -108,6 +110,7 @@ class RunData:
     control_level: str = ""
     complete: bool = True
     attachments: tuple[str, ...] = field(default_factory=tuple)
+    joint_names: tuple[str, ...] = ()
 
     @property
     def steps(self) -> int:
@@ -287,4 +290,14 @@ def read_run(path: Path) -> RunData:
         control_level=str(level),
         complete=rec.complete,
         attachments=tuple(rec.attachments),
+        joint_names=logged_joint_names(case),
     )
+
+
+def logged_joint_names(case: dict[str, Any]) -> tuple[str, ...]:
+    """The ``joint_names`` of the ``analyzer.case`` metadata; () when absent or not a list of
+    strings (logs written before the key existed)."""
+    names = case.get("joint_names")
+    if isinstance(names, list) and all(isinstance(n, str) for n in names):
+        return tuple(names)
+    return ()

@@ -1,7 +1,12 @@
 """PNG figures of one run (matplotlib, Agg, no pyplot global state).
 
 Every time plot marks the event windows of :func:`analyzer.metrics.event_windows`: a
-vertical line at each event start and a shaded band over the window (event + margin).
+vertical line at each event start and a shaded band over the window (event + margin),
+both in the legend. Curves are labelled with the joint names when the log records them
+(:attr:`analyzer.log.RunData.joint_names`), and overlapping curves stay distinguishable:
+each has its own colour and line style, and earlier curves are drawn wider, so a curve
+hidden under a later one shows as a coloured rim. timing.png scales its y-axis to the
+steady signal (:func:`timing_limit`) and marks the clipped steps (first calls).
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from analyzer.metrics import EventWindow, event_windows
+from analyzer.metrics import MARGIN_S, EventWindow, event_windows
 
 COMMAND_UNITS = {
     "velocity": r"$\dot q$ [rad/s]",
@@ -28,6 +33,11 @@ FIGSIZE = (8.0, 4.5)  # inches
 DPI = 120
 LOG_SCALE_DECADES = 2.0  # error plots switch to a log scale beyond this range
 EVENT_COLOR = "0.35"  # grey
+LINE_STYLES = ("-", "--", "-.", ":")  # cycled with the 10 colours of the default cycle
+WIDEST_LINE = 3.0  # points, the first curve of a plot; the last one is THINNEST_LINE
+THINNEST_LINE = 1.0  # points
+TIMING_PERCENTILE = 90.0  # timing.png: y-axis top = TIMING_HEADROOM x this percentile
+TIMING_HEADROOM = 4.0  # covers the steady band (incl. steps with more QPs), not spikes
 
 
 def _figure(title: str, size: tuple[float, float] = FIGSIZE) -> tuple[Figure, Axes]:
@@ -46,10 +56,34 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def _mark_events(ax: Axes, windows: list[EventWindow]) -> None:
     """Vertical line at each event start, shaded band over each window (grey, so no
-    curve of the default color cycle is confused with them)."""
+    curve of the default color cycle is confused with them); both are in the legend."""
     for i, w in enumerate(windows):
-        ax.axvspan(w.t, w.window_end, color=EVENT_COLOR, alpha=0.12, lw=0)
-        ax.axvline(w.t, color=EVENT_COLOR, lw=1.0, ls="--", label="event" if i == 0 else None)
+        band = f"event window (event + {MARGIN_S:g} s)" if i == 0 else None
+        ax.axvspan(w.t, w.window_end, color=EVENT_COLOR, alpha=0.12, lw=0, label=band)
+        ax.axvline(
+            w.t, color=EVENT_COLOR, lw=1.0, ls=(0, (4, 2)), label="event start" if i == 0 else None
+        )
+
+
+def line_style(i: int, n: int) -> dict[str, Any]:
+    """Matplotlib style of curve ``i`` of ``n``: colour Ci, a line style, a width.
+
+    The style cycles through :data:`LINE_STYLES` and the width falls linearly from
+    :data:`WIDEST_LINE` to :data:`THINNEST_LINE`, so two identical curves (two tasks both
+    fully active) show as a thin line inside a wider one of another colour.
+    """
+    frac = i / (n - 1) if n > 1 else 1.0
+    width = WIDEST_LINE + (THINNEST_LINE - WIDEST_LINE) * frac
+    return {"color": f"C{i % 10}", "ls": LINE_STYLES[i % len(LINE_STYLES)], "lw": width}
+
+
+def joint_labels(run: Any, n: int, symbol: str) -> list[str]:
+    """Curve labels of the n joint columns: the joint names when the log has them, else
+    ``symbol[i]`` (``q[0]``, ``u[0]``)."""
+    names = tuple(getattr(run, "joint_names", ()) or ())
+    if len(names) == n:
+        return list(names)
+    return [f"{symbol}[{i}]" for i in range(n)]
 
 
 def _mark_failures(ax: Axes, run: Any) -> int:
@@ -87,15 +121,15 @@ def _time_plot(
     failures: bool = False,
 ) -> Path:
     fig, ax = _figure(f"{run.name}: {title}")
-    for label, y in curves:
-        ax.plot(run.t, y, lw=1.2, label=label)
+    for i, (label, y) in enumerate(curves):
+        ax.plot(run.t, y, label=label, **line_style(i, len(curves)))
     _mark_events(ax, windows)
     n_fail = _mark_failures(ax, run) if failures else 0
     if log_y:
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
-    _legend(ax, len(curves) + bool(windows) + n_fail)
+    _legend(ax, len(curves) + 2 * bool(windows) + n_fail)
     return _save(fig, path)
 
 
@@ -108,12 +142,14 @@ def _wants_log(curves: list[tuple[str, np.ndarray]]) -> bool:
 
 
 def _joints(run: Any, windows: list[EventWindow], path: Path) -> Path:
-    curves = [(f"q[{i}]", run.q[:, i]) for i in range(run.q.shape[1])]
+    labels = joint_labels(run, run.q.shape[1], "q")
+    curves = [(label, run.q[:, i]) for i, label in enumerate(labels)]
     return _time_plot(run, windows, "joint positions", "q [rad or m]", curves, path)
 
 
 def _command(run: Any, windows: list[EventWindow], path: Path) -> Path:
-    curves = [(f"u[{i}]", run.command[:, i]) for i in range(run.command.shape[1])]
+    labels = joint_labels(run, run.command.shape[1], "u")
+    curves = [(label, run.command[:, i]) for i, label in enumerate(labels)]
     ylabel = COMMAND_UNITS.get(run.control_level, "command")
     return _time_plot(run, windows, "command", ylabel, curves, path, failures=True)
 
@@ -130,9 +166,45 @@ def _errors(run: Any, windows: list[EventWindow], path: Path) -> Path:
     return _time_plot(run, windows, "task error norm", ylabel, curves, path, log_y=log_y)
 
 
+def timing_limit(step_time_s: np.ndarray) -> float | None:
+    """Top of timing.png's y-axis in s: :data:`TIMING_HEADROOM` x the
+    :data:`TIMING_PERCENTILE` percentile of the finite step times, or None when no
+    step exceeds it (nothing to clip) or there is no finite time.
+
+    The one-off first call of each plan (solver set-up, 10-17 ms against a steady 150 µs)
+    would otherwise set the axis and flatten the steady signal.
+    """
+    x = np.asarray(step_time_s, dtype=float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return None
+    top = TIMING_HEADROOM * float(np.percentile(x, TIMING_PERCENTILE))
+    return top if x.max() > top else None
+
+
 def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
-    fig, ax = _figure(f"{run.name}: step time")
-    ax.plot(run.t, run.step_time_s * 1e6, lw=0.8, color="tab:blue", label="step time")
+    us = np.asarray(run.step_time_s, dtype=float) * 1e6
+    limit = timing_limit(run.step_time_s)
+    title = f"{run.name}: step time"
+    if limit is not None:
+        above = us > limit * 1e6
+        title += (
+            f"\n(y-axis clipped at {TIMING_HEADROOM:g} x p{TIMING_PERCENTILE:g} = "
+            f"{limit * 1e6:.0f} µs; {int(above.sum())} steps above, max {np.nanmax(us):.0f} µs)"
+        )
+    fig, ax = _figure(title)
+    ax.plot(run.t, us, lw=0.8, color="tab:blue", label="step time")
+    if limit is not None:
+        ax.set_ylim(bottom=0.0, top=limit * 1e6)
+        ax.plot(
+            run.t[above],
+            np.full(int(above.sum()), 0.97),
+            "^",
+            color="tab:red",
+            ms=6,
+            transform=ax.get_xaxis_transform(),
+            label="above the axis (e.g. first calls)",
+        )
     _mark_events(ax, windows)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("step time [µs]", color="tab:blue")
@@ -140,6 +212,9 @@ def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
     qp_ax.step(run.t, run.qp_count, where="post", color="tab:green", lw=1.0, label="QPs")
     qp_ax.set_ylabel("QPs per step [-]", color="tab:green")
     qp_ax.set_ylim(bottom=0, top=max(1, int(run.qp_count.max(initial=0))) + 1)
+    handles, labels = ax.get_legend_handles_labels()
+    qp_handles, qp_labels = qp_ax.get_legend_handles_labels()
+    qp_ax.legend(handles + qp_handles, labels + qp_labels, loc="upper right", fontsize="small")
     return _save(fig, path)
 
 
