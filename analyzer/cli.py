@@ -158,6 +158,11 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
     cases = [load_case(n) for n in names]
     check_unique_names(cases)
     setups = [prepare(c, codegen=not args.no_codegen) for c in cases]
+    from analyzer.tasks import task_notes
+
+    for setup in setups:
+        for note in task_notes(setup.tasks):
+            print(f"{setup.case.name}: {note}", file=sys.stderr)
     for setup in setups:
         res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
         print(

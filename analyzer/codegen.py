@@ -586,16 +586,9 @@ def c_tag(name: str) -> str:
 
 
 def leaf_frames(model: Any) -> tuple[str, ...]:
-    """Frames of ``model`` that are leaves of its URDF tree (links without child joints).
-
-    In the order of ``model.frame_names``. The tree is read from ``model.path`` with the
-    model room's URDF parser.
-    """
-    from analyzer.model.urdf import parse_urdf  # the model room's parser
-
-    robot = parse_urdf(model.path)
-    leaves = {link.name for link in robot.links if not robot.child_joints(link.name)}
-    return tuple(frame for frame in model.frame_names if frame in leaves)
+    """Frames of ``model`` that are leaves of its URDF tree (links without child joints),
+    in the order of ``model.frame_names`` (:attr:`analyzer.model.RobotModel.leaf_frame_names`)."""
+    return tuple(model.leaf_frame_names)
 
 
 def model_functions(model: Any, frames: Sequence[str]) -> tuple[ca.Function, ...]:

@@ -112,7 +112,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
     extra = [t.obstacle_geometry() for t in setup.tasks.values() if hasattr(t, "obstacle_geometry")]
     logger = RunLogger(
         Path(mcap),
-        case=case_metadata(case),
+        case=case_metadata(case, model.joint_names),
         environment=run_environment(),
         urdf_path=case.robot,
         link_names=model.link_names,

@@ -50,6 +50,7 @@ from analyzer.simulation.integrators import integrate
 from analyzer.simulation.record import RunRecord
 from analyzer.simulation.setup import Setup, expand_stack, task_parameters, task_rows
 from analyzer.stack import Stack, level_of, schedule_activation
+from analyzer.tasks import task_notes
 
 LOG_BATCH = 512
 """Steps recorded between two writes of the MCAP (a killed run loses at most these)."""
@@ -232,9 +233,11 @@ def stop_requests() -> Iterator[list[int]]:
 # ------------------------------------------------------------------ the loop
 
 
-def case_metadata(case: Any) -> dict[str, Any]:
-    """The resolved case as logged in the ``analyzer.case`` metadata record."""
+def case_metadata(case: Any, joint_names: Any = ()) -> dict[str, Any]:
+    """The resolved case as logged in the ``analyzer.case`` metadata record (with the
+    model's ``joint_names``, in the order of q, for the figures and readers)."""
     meta = dict(case.raw)
+    meta["joint_names"] = list(joint_names)
     meta["robot"] = str(case.robot)
     meta["case_file"] = "" if case.file is None else str(case.file)
     meta["transition"] = case.transition
@@ -439,6 +442,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     ):
         try:
             event(0.0, f"start: stack {_fmt(case.schedule[0].stack)}")
+            for note in task_notes(setup.tasks):
+                event(0.0, note, name="case")
             pending = list(setup.schedule.events)
             for k in range(steps + 1):
                 t = k * dt
@@ -517,7 +522,9 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
         finally:
             flush(record.k)
             bar.close()
-    meta = {k_: _decoded(metadata_value(v)) for k_, v in case_metadata(case).items()}
+    meta = {
+        k_: _decoded(metadata_value(v)) for k_, v in case_metadata(case, model.joint_names).items()
+    }
     environment = run_environment()
     result = RunResult(
         case.name,
