@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from analyzer.case import check_unique_names, list_cases, load_case
+from analyzer.fileio import atomic_write_text
 
 PAPERS = {
     "Lee 2012": "Lee, Mansard, Park 2012 — intermediate desired values (IDV), velocity level",
@@ -76,13 +77,26 @@ def reproduce(
         "steps": total_steps,
         "steps_per_s": total_steps / wall if wall > 0 else None,
     }
-    (Path(out_root) / "reproduce.json").write_text(json.dumps(summary, indent=2) + "\n")
-    report = Path(out_root) / "REPORT.md"
-    report.write_text(build_report(Path(out_root), names))
+    report = write_report(Path(out_root), names, summary)
     print(
         f"reproduce: {len(names)} cases, {total_steps} steps in {wall:.1f} s "
         f"({jobs} processes) -> {report}"
     )
+    return report
+
+
+def write_report(out_root: Path, names: Sequence[str], summary: Mapping[str, Any]) -> Path:
+    """Write ``reproduce.json`` (``summary``) and ``REPORT.md`` of the runs ``names``.
+
+    Both files are replaced atomically (:func:`analyzer.fileio.atomic_write_text`): a
+    reader, or a reproduction stopped half-way, sees the old report or the new one.
+
+    Returns:
+        The path of ``REPORT.md``.
+    """
+    atomic_write_text(out_root / "reproduce.json", json.dumps(summary, indent=2) + "\n")
+    report = out_root / "REPORT.md"
+    atomic_write_text(report, build_report(out_root, names))
     return report
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from analyzer.reproduce import build_report
+from analyzer.reproduce import build_report, write_report
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
@@ -50,3 +50,34 @@ def test_report_quotes_claims_and_metrics(tmp_path):
     assert "| x | max joint (Kim 2019 Fig. 7) | 9.1 deg | 8.25 deg |" in text
     assert "| 42 | 1.5 | 1e-09 | 20 | 50 | 2–6 |" in text
     assert named_sources(text) == ["x"]
+
+
+def test_write_report_replaces_both_files_atomically(tmp_path):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "metrics.json").write_text(
+        json.dumps(
+            {
+                "steps": 1,
+                "failed_steps": {"count": 0},
+                "continuity": {},
+                "timing": {"median_s": 1e-6, "p99_s": 1e-6, "qp_count_min": 0, "qp_count_max": 0},
+                "case": {
+                    "name": "x",
+                    "controller": "idv",
+                    "transition": "idv",
+                    "level": "velocity",
+                },
+            }
+        )
+    )
+    (tmp_path / "REPORT.md").write_text("old report")
+    summary = {"cases": ["x"], "jobs": 1, "wall_time_s": 2.0, "steps": 1, "steps_per_s": 0.5}
+    report = write_report(tmp_path, ["x"], summary)
+    assert report == tmp_path / "REPORT.md"
+    assert json.loads((tmp_path / "reproduce.json").read_text()) == summary
+    assert report.read_text() == build_report(tmp_path, ["x"])
+    assert "Whole run: 1 control steps in 2.0 s" in report.read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["REPORT.md", "reproduce.json", "x"]
+    with pytest.raises(FileNotFoundError):  # a missing metrics.json: the old report stays
+        write_report(tmp_path, ["x", "missing"], summary)
+    assert report.read_text() == build_report(tmp_path, ["x"])
