@@ -1,4 +1,4 @@
-"""Command line: ``analyzer run | reproduce | report | list | codegen``.
+"""Command line: ``analyzer run | reproduce | report | recover | list | codegen``.
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
@@ -11,8 +11,13 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from analyzer.errors import AnalyzerError
+from analyzer.fileio import os_error_message
+
+if TYPE_CHECKING:
+    from analyzer.log import RunData
 
 DEFAULT_OUT = Path("results")
 
@@ -41,6 +46,12 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="recompute metrics from MCAP logs")
     report.add_argument("mcaps", nargs="+", type=Path, help="run.mcap files")
     report.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+    rec = sub.add_parser(
+        "recover", help="rewrite a truncated run.mcap (killed run) as an indexed MCAP"
+    )
+    rec.add_argument("source", type=Path, help="the truncated MCAP file")
+    rec.add_argument("target", type=Path, help="the indexed MCAP file to write")
 
     sub.add_parser("list", help="list the shipped cases")
 
@@ -71,8 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # e.g. --out is a file, a folder is not writable
-        print(f"analyzer: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # e.g. --out is a file, a folder is not writable, a full disk
+        print(f"analyzer: error: {os_error_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(
@@ -100,6 +111,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "report":
         return _cmd_report(args.mcaps, as_json=args.json)
+    if args.command == "recover":
+        return _cmd_recover(args.source, args.target)
     if args.command == "codegen":
         from analyzer.codegen import codegen_main
 
@@ -149,7 +162,12 @@ def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
             raise AnalyzerError(f"{path}: expected an existing run.mcap file")
         run = read_run(path)
         if run.steps == 0:
-            raise AnalyzerError(f"{path}: expected at least one complete logged step, found none")
+            cut = "" if run.complete else " (the file is truncated before its first whole chunk)"
+            raise AnalyzerError(
+                f"{path}: expected at least one complete logged step, found none{cut}"
+            )
+        if not run.complete:
+            print(truncation_warning(run), file=sys.stderr)
         name = str(run.case.get("name", path.parent.name))
         metrics[name if name not in metrics else str(path)] = run_metrics(run)
     if as_json:
@@ -158,6 +176,30 @@ def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
         print(format_metrics_summary(next(iter(metrics.values()))))
     else:
         print(compare_table(metrics))
+    return 0
+
+
+def truncation_warning(run: RunData) -> str:
+    """The one-line warning of ``analyzer report`` on a log without summary or index."""
+    return (
+        f"analyzer: warning: {run.path} is truncated (no summary or index: the run was "
+        f"killed): {run.steps} complete steps recovered, up to t = {run.t[-1]:.6g} s; "
+        f"'analyzer recover {run.path} OUT.mcap' writes an indexed copy"
+    )
+
+
+def _cmd_recover(source: Path, target: Path) -> int:
+    from analyzer.log import read_run
+    from analyzer.log.recover import recover
+
+    rec = recover(source, target)
+    steps = read_run(rec.target).steps
+    state = "complete" if rec.complete else f"truncated, reading stopped at {rec.stopped}"
+    print(
+        f"{rec.target}: {rec.message_count} messages ({steps} complete steps), "
+        f"{len(rec.metadata)} metadata, {len(rec.attachments)} attachments "
+        f"recovered from {rec.source} ({state})"
+    )
     return 0
 
 

@@ -30,7 +30,8 @@ from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS
 from analyzer.stack import Stack, as_stack
 
 _LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
-_SCAN_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
+RECORD_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
+"""What the ``mcap`` readers raise on an incomplete or corrupt record (a truncated file)."""
 
 
 class LoggedEvent(NamedTuple):
@@ -141,7 +142,7 @@ def _indexed(path: Path) -> _Records | None:
         reader = make_reader(f)
         try:
             summary = reader.get_summary()
-        except _SCAN_ERRORS:
+        except RECORD_ERRORS:
             return None
         if summary is None or not summary.chunk_indexes:
             return None
@@ -168,7 +169,7 @@ def _scan(path: Path) -> _Records:
                 record = next(records)
             except StopIteration:
                 break
-            except _SCAN_ERRORS:
+            except RECORD_ERRORS:
                 break
             if isinstance(record, Channel):
                 channels[record.id] = record.topic
