@@ -51,6 +51,8 @@ CASES_DIR = REPO_ROOT / "cases"
 LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
 FAILURE_POLICIES = ("hold", "stop")
+MAX_STEPS = 10**9
+"""Most control steps a case may have (duration / dt): 5.8 days of simulated time at 2 kHz."""
 
 _TOP_KEYS = {
     "name",
@@ -133,12 +135,18 @@ def resolve_case_path(name_or_path: str | Path) -> Path:
         CaseError: no such file and no case of that name.
     """
     p = Path(name_or_path)
-    if p.is_file():
-        return p
-    for candidate in (CASES_DIR / p, CASES_DIR / f"{p}.toml"):
-        if candidate.is_file():
+    for candidate in (p, CASES_DIR / p, CASES_DIR / f"{p}.toml"):
+        if _is_file(candidate):
             return candidate
     raise CaseError(p, "case", "an existing case file or the name of a case in cases/", str(p))
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, False also for names the OS refuses (too long, ...)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
 
 
 def list_cases() -> list[Path]:
@@ -157,6 +165,8 @@ def load_case(path: str | Path) -> Case:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CaseError(path, "<toml>", f"valid UTF-8 TOML ({exc})") from None
+    except OSError as exc:
+        raise CaseError(path, "<file>", f"a readable case file ({exc.strerror})") from None
     return parse_case(raw, path)
 
 
@@ -165,14 +175,17 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     top = CaseTable(raw, "", file)
     top.check_keys(_TOP_KEYS)
     name = top.string("name")
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name in {".", ".."}:
-        raise top.error("name", "a folder-safe name (letters, digits, _ . -)", name)
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,255}", name) or name in {".", ".."}:
+        raise top.error("name", "a folder-safe name (letters, digits, _ . -; <= 255)", name)
     level = top.string("level", LEVELS)
     duration = top.number("duration", positive=True)
     dt = top.number("dt", positive=True)
     if dt >= duration:
         raise top.error("dt", f"a control period smaller than duration = {duration}", dt)
-    if abs(duration / dt - round(duration / dt)) > 1e-6:
+    steps = duration / dt
+    if not steps <= MAX_STEPS:  # also catches inf (1e308 s / 5e-4 s): round() would raise
+        raise top.error("dt", f"at most {MAX_STEPS:.0e} steps (duration / dt)", dt)
+    if abs(steps - round(steps)) > 1e-6:
         raise top.error("dt", f"a period that divides duration = {duration} s", dt)
     default_integrator = "euler" if level == "velocity" else "semi_implicit_euler"
     profile = top.string("profile", PROFILES, default="cubic")
@@ -289,7 +302,7 @@ def _resolve_robot(robot: str, file: Path | None) -> Path:
         candidates.append(Path(file).parent / robot)
     candidates += [REPO_ROOT / robot, Path.cwd() / robot]
     for c in candidates:
-        if c.is_file():
+        if _is_file(c):
             return c.resolve()
     raise CaseError(
         file,
