@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+import xml.parsers.expat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -138,7 +139,12 @@ def parse_urdf(path: str | Path) -> UrdfRobot:
     if not path.is_file():
         raise ModelError(path, "file", "an existing URDF file")
     try:
-        root = ET.parse(path).getroot()
+        data = path.read_bytes()
+    except OSError as err:
+        raise ModelError(path, "file", f"a readable URDF file ({err.strerror})") from None
+    _refuse_entity_declarations(path, data)
+    try:
+        root = ET.fromstring(data)
     except ET.ParseError as err:
         raise ModelError(path, "XML", f"well-formed XML ({err})") from err
     ctx = _Context(path)
@@ -156,6 +162,38 @@ def parse_urdf(path: str | Path) -> UrdfRobot:
     _check_unique(path, "joint", [j.name for j in joints])
     tree_root = _check_tree(path, [link.name for link in links], joints)
     return UrdfRobot(name=name, path=path, links=links, joints=joints, root=tree_root)
+
+
+class _EntityDeclaredError(Exception):
+    """Raised from the expat handler on the first ``<!ENTITY>`` declaration."""
+
+
+def _refuse_entity_declarations(path: Path, data: bytes) -> None:
+    """Refuse any ``<!ENTITY>`` declaration, before anything is expanded.
+
+    Entities are what an XML bomb ("billion laughs": ten entities of ten references each
+    expand a 1 kB file to 1 GB) and external-entity tricks are made of; no URDF needs them.
+    The declaration is seen by expat before any reference to it is expanded, so a bomb is
+    refused in microseconds, whatever the expat version's own amplification limits.
+    Malformed XML is left to the parse that follows (it reports the error).
+    """
+    parser = xml.parsers.expat.ParserCreate()
+
+    def entity_declared(name: str, *_: object) -> None:
+        raise _EntityDeclaredError(name)
+
+    parser.EntityDeclHandler = entity_declared
+    try:
+        parser.Parse(data, True)
+    except _EntityDeclaredError as decl:
+        raise ModelError(
+            path,
+            f"<!ENTITY {decl.args[0]}>",
+            "a URDF without entity declarations (XML entity expansion is refused: "
+            "it can blow a small file up to gigabytes)",
+        ) from None
+    except xml.parsers.expat.ExpatError:
+        return
 
 
 def _check_unique(path: Path, kind: str, names: list[str]) -> None:
@@ -261,8 +299,20 @@ class _Context:
             raise self.error(where, f"{count} finite numbers separated by spaces, got {text!r}")
         return np.array(values)
 
-    def number(self, elem: ET.Element, name: str, where: str, default: float | None) -> float:
-        """A float attribute (required when ``default`` is None); NaN is refused."""
+    def number(
+        self,
+        elem: ET.Element,
+        name: str,
+        where: str,
+        default: float | None,
+        *,
+        finite: bool = False,
+        nonnegative: bool = False,
+    ) -> float:
+        """A float attribute (required when ``default`` is None); NaN is refused.
+
+        ``finite`` refuses +-inf too, ``nonnegative`` values < 0.
+        """
         text = elem.get(name)
         if text is None:
             if default is None:
@@ -272,8 +322,11 @@ class _Context:
             value = float(text)
         except ValueError:
             value = math.nan
-        if math.isnan(value):
-            raise self.error(f"{where} {name}", f"a number, got {text!r}")
+        if math.isnan(value) or (finite and not math.isfinite(value)):
+            kind = "a finite number" if finite else "a number"
+            raise self.error(f"{where} {name}", f"{kind}, got {text!r}")
+        if nonnegative and value < 0.0:
+            raise self.error(f"{where} {name}", f"a number >= 0, got {text!r}")
         return value
 
     def origin(self, elem: ET.Element, where: str) -> np.ndarray:
@@ -307,12 +360,14 @@ class _Context:
     def inertial(self, elem: ET.Element, where: str) -> UrdfInertial:
         where = f"{where} <inertial>"
         T = self.origin(elem, where)
-        mass = self.number(self.child(elem, "mass", where), "value", f"{where} <mass>", None)
+        mass = self.number(
+            self.child(elem, "mass", where), "value", f"{where} <mass>", None, finite=True
+        )
         if mass < 0.0:
             raise self.error(f"{where} <mass> value", f"a mass >= 0 kg, got {mass}")
         i = self.child(elem, "inertia", where)
         ixx, ixy, ixz, iyy, iyz, izz = (
-            self.number(i, key, f"{where} <inertia>", None)
+            self.number(i, key, f"{where} <inertia>", None, finite=True)
             for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
         )
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
@@ -332,15 +387,21 @@ class _Context:
         shape = shapes[0]
         at = f"{where} <{shape.tag}>"
         mesh = None
+        # sizes in m (mesh: scale factors): finite and >= 0, or the scene is unusable
         if shape.tag == "box":
             size = self.numbers(shape.get("size"), 3, f"{at} size", (0.0, 0.0, 0.0))
         elif shape.tag == "cylinder":
-            size = (self.number(shape, "radius", at, None), self.number(shape, "length", at, None))
+            size = tuple(
+                self.number(shape, key, at, None, finite=True, nonnegative=True)
+                for key in ("radius", "length")
+            )
         elif shape.tag == "sphere":
-            size = (self.number(shape, "radius", at, None),)
+            size = (self.number(shape, "radius", at, None, finite=True, nonnegative=True),)
         else:
             mesh = self.attr(shape, "filename", at)
             size = self.numbers(shape.get("scale"), 3, f"{at} scale", (1.0, 1.0, 1.0))
+        if min(size) < 0.0:
+            raise self.error(f"{at}", f"sizes >= 0, got {tuple(float(x) for x in size)}")
         material = elem.find("material")
         rgba = DEFAULT_RGBA
         if material is not None:
@@ -377,8 +438,10 @@ class _Context:
         axis_elem = elem.find("axis")
         axis_text = None if axis_elem is None else axis_elem.get("xyz")
         axis = self.numbers(axis_text, 3, f"{where} <axis xyz>", (1.0, 0.0, 0.0))
+        scale = float(np.max(np.abs(axis)))  # divide first: the norm of 1e308s overflows
+        axis = axis / scale if scale > 0.0 else axis
         norm = float(np.linalg.norm(axis))
-        if kind != "fixed" and norm < 1e-12:
+        if kind != "fixed" and (scale < 1e-12 or norm == 0.0):
             raise self.error(f"{where} <axis xyz>", "a non-zero axis")
         lower, upper, velocity, effort = self.limits(elem, kind, where)
         return UrdfJoint(
@@ -409,8 +472,8 @@ class _Context:
                 )
             return (-inf, inf, inf, inf)
         at = f"{where} <limit>"
-        velocity = self.number(limit, "velocity", at, None)
-        effort = self.number(limit, "effort", at, None)
+        velocity = self.number(limit, "velocity", at, None, nonnegative=True)  # rad/s or m/s
+        effort = self.number(limit, "effort", at, None, nonnegative=True)  # N m or N
         if kind == "continuous":
             return (-inf, inf, velocity, effort)
         lower = self.number(limit, "lower", at, 0.0)
