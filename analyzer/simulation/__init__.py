@@ -23,6 +23,8 @@ from typing import Any
 
 from analyzer.case import Case
 from analyzer.errors import RunInterrupted
+from analyzer.fileio import atomic_write_text, naming_file
+from analyzer.log.lock import run_folder_lock
 from analyzer.simulation.loop import RunResult, case_metadata, simulate
 from analyzer.simulation.setup import Setup, prepare
 
@@ -62,8 +64,9 @@ def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult
     metrics["stop_reason"] = result.stop_reason
     figs: tuple[Path, ...] = ()
     if out_dir is not None:
-        text = json.dumps(metrics, indent=2, sort_keys=True) + "\n"
-        (out_dir / "metrics.json").write_text(text)
+        atomic_write_text(
+            out_dir / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n"
+        )
         if figures and result.run.steps:
             from analyzer.report import write_figures
 
@@ -88,12 +91,13 @@ def run_prepared(
             stop.result = _finish(stop.result, None, figures)
             raise
     out_dir = Path(out_root) / setup.case.name
-    try:
-        result = simulate_logged(setup, out_dir / "run.mcap", progress=progress)
-    except RunInterrupted as stop:
-        stop.result = _finish(stop.result, out_dir, figures=False)
-        raise
-    return _finish(result, out_dir, figures)
+    with run_folder_lock(out_dir):  # one writer per run folder (a second run exits 2)
+        try:
+            result = simulate_logged(setup, out_dir / "run.mcap", progress=progress)
+        except RunInterrupted as stop:
+            stop.result = _finish(stop.result, out_dir, figures=False)
+            raise
+        return _finish(result, out_dir, figures)
 
 
 def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunResult:
@@ -113,7 +117,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
     logger = RunLogger(
         Path(mcap),
         case=case_metadata(case, model.joint_names),
-        environment=run_environment(),
+        environment=run_environment(case),
         urdf_path=case.robot,
         link_names=model.link_names,
         link_poses=setup.link_poses,
@@ -122,7 +126,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
         tf_rate_hz=case.tf_rate_hz,
     )
     try:
-        with logger as log:
+        with naming_file(mcap), logger as log:
             result = simulate(setup, log, progress=progress)
     except RunInterrupted as stop:
         stop.result = _logged(stop.result, logger)

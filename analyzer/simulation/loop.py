@@ -525,7 +525,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     meta = {
         k_: _decoded(metadata_value(v)) for k_, v in case_metadata(case, model.joint_names).items()
     }
-    environment = run_environment()
+    environment = run_environment(case)
     result = RunResult(
         case.name,
         None if log is None else log.path.parent,
@@ -559,11 +559,16 @@ def _decoded(value: str) -> Any:
 _ENVIRONMENT: dict[str, str] = {}
 
 
-def run_environment() -> dict[str, str]:
-    """The ``analyzer.environment`` record of this process (computed once)."""
+def run_environment(case: Any) -> dict[str, str]:
+    """The ``analyzer.environment`` record of a run: versions and machine (computed once
+    per process) and the provenance of the case's run (:func:`analyzer.provenance.
+    provenance`: analyzer version, git commit, solver and its options, compiler flags)."""
+    from analyzer.provenance import provenance
+
     if not _ENVIRONMENT:
         from analyzer.log.writer import environment_info
 
         _ENVIRONMENT.update({str(k): str(v) for k, v in environment_info().items()})
         _ENVIRONMENT["qpoases"] = QPOASES_NOTICE
-    return dict(_ENVIRONMENT)
+    options = dict(case.controller_options)
+    return {**_ENVIRONMENT, **provenance(options.get("solver"), options.get("solver_options"))}
