@@ -13,12 +13,24 @@ A case lists its claims in its ``[paper]`` table::
 Each quantity is a small pure function of the logged run (:class:`analyzer.log.RunData`)
 and of its metrics, registered in :data:`QUANTITIES`; the measured values are stored in
 ``metrics.json`` under ``paper_claims`` so the report is rebuilt from those files alone.
+
+A claim also declares its **criterion**, data judged by :func:`judge`::
+
+    criterion = { op = ">=", value = 0.8 }                  # measured >= 0.8
+    criterion = { op = ">", case = "joint_limit_abrupt" }   # measured > the same claim there
+    criterion = { op = "<", value = 15.0, why = "d_ref" }   # why: shown after the bound
+
+``op`` is one of :data:`OPS`; ``case`` compares with the measured value of the claim of
+the same quantity and arguments in another case (e.g. "same ordering as the paper: with
+the transition > without"). A claim without a criterion is reported, not judged.
 """
 
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable, Mapping
+import operator
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -95,6 +107,29 @@ def max_abs_joint_velocity(run: Any, metrics: Mapping[str, Any], joint: int) -> 
     return float(np.max(np.abs(run.dq[:, joint])))
 
 
+ORDER_STATS = {"min": min, "max": max}
+
+
+def continuity_order(run: Any, metrics: Mapping[str, Any], stat: str = "min") -> float:
+    """``stat`` (min or max) over the event windows of ``continuity.order``, the step
+    refinement order of the largest command jump (:mod:`analyzer.metrics.refinement`):
+    min >= 0.8 says every event is continuous, max < 0.3 that every event jumps.
+
+    Raises:
+        KeyError: the metrics have no refinement (only ``analyzer reproduce`` runs at dt/2).
+        ValueError: no event window has an order, or ``stat`` is not min or max.
+    """
+    if stat not in ORDER_STATS:
+        raise ValueError(f"stat {stat!r}: expected one of {sorted(ORDER_STATS)}")
+    refinement = metrics.get("continuity", {}).get("refinement")
+    if refinement is None:
+        raise KeyError("continuity.refinement (the run at dt/2 of `analyzer reproduce`)")
+    orders = [e["order"] for e in refinement["events"] if e.get("order") is not None]
+    if not orders:
+        raise ValueError("no event window with a continuity order")
+    return float(ORDER_STATS[stat](orders))
+
+
 QUANTITIES: dict[str, Callable[..., Any]] = {
     "max_abs_joint_deg": max_abs_joint_deg,
     "joint_range_deg": joint_range_deg,
@@ -106,15 +141,81 @@ QUANTITIES: dict[str, Callable[..., Any]] = {
     "max_abs_command": max_abs_command,
     "max_abs_joint_velocity": max_abs_joint_velocity,
     "metric": metric,
+    "continuity_order": continuity_order,
 }
+
+METRICS_ONLY = frozenset({"metric", "continuity_order"})
+"""Quantities of the metrics dict alone: re-measured when the metrics grow (refinement)."""
 
 
 _TASK_ARGS = ("task", "outer", "inner")
 
+OPS: dict[str, Callable[[Any, Any], bool]] = {
+    "<": operator.lt,
+    "<=": operator.le,
+    ">": operator.gt,
+    ">=": operator.ge,
+}
+SYMBOLS = {"<": "<", "<=": "≤", ">": ">", ">=": "≥"}
+
+_LABELS: dict[str, Callable[[Mapping[str, Any]], str]] = {
+    "max_abs_joint_deg": lambda a: f"max |q{a['joint'] + 1}|",
+    "joint_range_deg": lambda a: f"range of q{a['joint'] + 1}",
+    "min_joint": lambda a: f"min q{a['joint'] + 1}",
+    "min_task_value": lambda a: f"min {a['task']}",
+    "final_task_value": lambda a: f"final {a['task']}",
+    "closest_reachable_error": lambda a: f"distance of {a['inner']} to the closest point",
+    "border_crossings": lambda a: f"border crossings of {a['task']}",
+    "max_abs_command": lambda a: (
+        "max |u|" if a.get("joint") is None else f"max |u{a['joint'] + 1}|"
+    ),
+    "max_abs_joint_velocity": lambda a: f"max |dq{a['joint'] + 1}|",
+    "metric": lambda a: a["path"],
+    "continuity_order": lambda a: f"continuity order ({a.get('stat', 'min')} over events)",
+}
+"""Short name of each quantity in a written-out criterion (joints 1-based as in papers)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The judgement of one claim.
+
+    Attributes:
+        criterion: the criterion written out, e.g. ``continuity order (min) ≥ 0.8``.
+        holds: True / False, or None when it could not be judged (see ``reason``).
+        reason: why it was not judged ('' when judged).
+    """
+
+    criterion: str
+    holds: bool | None
+    reason: str = ""
+
+    @property
+    def text(self) -> str:
+        """``holds``, ``does not hold`` or ``not judged (reason)``."""
+        if self.holds is None:
+            return f"not judged ({self.reason})"
+        return "holds" if self.holds else "does not hold"
+
+
+def _check_criterion(case: Any, key: str, criterion: Any) -> None:
+    if not isinstance(criterion, Mapping) or criterion.get("op") not in OPS:
+        raise case.error(f"{key}.op", f"a table with op in {sorted(OPS)}", criterion)
+    extra = set(criterion) - {"op", "value", "case", "why"}
+    if extra:
+        raise case.error(key, "keys op, value or case, why", sorted(extra))
+    if ("value" in criterion) == ("case" in criterion):
+        raise case.error(key, "exactly one of value (a number) or case (a case name)", criterion)
+    value = criterion.get("value", 0.0)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise case.error(f"{key}.value", "a number", value)
+    if not isinstance(criterion.get("case", ""), str):
+        raise case.error(f"{key}.case", "a case name", criterion["case"])
+
 
 def check_claims(case: Any, tasks: Mapping[str, Any], nq: int) -> None:
     """Validate ``[[paper.claims]]`` before a run: known quantity, fitting arguments,
-    existing task names and joint indices.
+    existing task names and joint indices, a well-formed criterion.
 
     Raises:
         CaseError: naming ``paper.claims[i]`` and what was expected.
@@ -142,27 +243,158 @@ def check_claims(case: Any, tasks: Mapping[str, Any], nq: int) -> None:
         joint = args.get("joint")
         if joint is not None and not (isinstance(joint, int) and 0 <= joint < nq):
             raise case.error(f"{key}.args.joint", f"a joint index in [0, {nq})", joint)
+        if "criterion" in claim:
+            _check_criterion(case, f"{key}.criterion", claim["criterion"])
+
+
+def _measure(claim: Mapping[str, Any], run: Any, metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """One claim measured: its fields, ``measured`` and ``error`` ('' when measured)."""
+    out = {
+        "claim": claim.get("claim", claim["quantity"]),
+        "quantity": claim["quantity"],
+        "args": dict(claim.get("args", {})),
+        "paper": claim.get("paper", ""),
+        "unit": claim.get("unit", ""),
+        "criterion": dict(claim.get("criterion", {})),
+        "measured": None,
+        "error": "",
+    }
+    try:
+        out["measured"] = QUANTITIES[claim["quantity"]](run, metrics, **out["args"])
+    except (KeyError, IndexError, ValueError) as exc:
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    return out
 
 
 def measure_claims(run: Any, metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
     """Evaluate the ``[paper]`` claims recorded in the run's case metadata.
 
-    A claim that cannot be evaluated on this log (e.g. a truncated run) is reported with
-    ``measured = None`` and its ``error``, never dropped.
+    A claim that cannot be evaluated on this log (e.g. a truncated run, or a continuity
+    order before the refined run exists) is reported with ``measured = None`` and its
+    ``error``, never dropped.
     """
     paper = run.case.get("paper") or {}
-    out = []
-    for claim in paper.get("claims", []):
-        fn = QUANTITIES[claim["quantity"]]
-        value = fn(run, metrics, **claim.get("args", {}))
-        out.append(
-            {
-                "claim": claim.get("claim", claim["quantity"]),
-                "quantity": claim.get("quantity"),
-                "args": claim.get("args", {}),
-                "paper": claim.get("paper", ""),
-                "unit": claim.get("unit", ""),
-                "measured": value,
-            }
-        )
+    return [_measure(claim, run, metrics) for claim in paper.get("claims", [])]
+
+
+def remeasure_claims(
+    claims: Sequence[Mapping[str, Any]], metrics: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """``claims`` (as measured) with the :data:`METRICS_ONLY` ones evaluated again on
+    ``metrics`` (e.g. after the refinement orders were added); the others unchanged."""
+    return [
+        _measure(c, None, metrics) if c["quantity"] in METRICS_ONLY else dict(c) for c in claims
+    ]
+
+
+def criterion_text(claim: Mapping[str, Any]) -> str:
+    """The criterion of a measured claim written out, e.g. ``min obstacle > 15 cm (d_ref)``."""
+    crit = claim.get("criterion") or {}
+    if not crit:
+        return ""
+    name = _LABELS[claim["quantity"]](claim.get("args", {}))
+    if "case" in crit:
+        bound = f"{crit['case']}'s"
+    else:
+        unit = f" {claim['unit']}" if claim.get("unit") else ""
+        bound = f"{crit['value']:g}{unit}"
+    why = f" ({crit['why']})" if crit.get("why") else ""
+    return f"{name} {SYMBOLS[crit['op']]} {bound}{why}"
+
+
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
+
+
+def judge(claim: Mapping[str, Any], reference: Mapping[str, Any] | None = None) -> Verdict:
+    """Verdict of a measured claim against its criterion.
+
+    Args:
+        claim: a measured claim (:func:`measure_claims`), with its ``criterion``.
+        reference: for a ``case`` criterion, the same claim measured in that case (None
+            when that case was not run).
+    """
+    crit, text = claim.get("criterion") or {}, criterion_text(claim)
+    if not crit:
+        return Verdict("", None, "no criterion")
+    measured = claim.get("measured")
+    if not _number(measured):
+        return Verdict(text, None, claim.get("error") or f"not a number: {measured!r}")
+    if "case" in crit:
+        if reference is None:
+            return Verdict(text, None, f"{crit['case']} not in this report")
+        if not _number(reference.get("measured")):
+            return Verdict(text, None, f"{crit['case']}: not measured")
+        bound = reference["measured"]
+        text = f"{text} ({_fmt_number(bound)}{' ' + claim['unit'] if claim.get('unit') else ''})"
+    else:
+        bound = crit["value"]
+    return Verdict(text, bool(OPS[crit["op"]](measured, bound)))
+
+
+def _fmt_number(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def _same_claim(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    return a["quantity"] == b["quantity"] and dict(a.get("args", {})) == dict(b.get("args", {}))
+
+
+def judge_all(
+    claims_by_case: Mapping[str, Sequence[Mapping[str, Any]]],
+) -> dict[str, list[Verdict]]:
+    """The verdict of every claim of every case (cross-case criteria look up the claim of
+    the same quantity and arguments in the named case)."""
+    out = {}
+    for name, claims in claims_by_case.items():
+        verdicts = []
+        for c in claims:
+            other = (c.get("criterion") or {}).get("case")
+            ref = next((r for r in claims_by_case.get(other, []) if _same_claim(c, r)), None)
+            verdicts.append(judge(c, ref))
+        out[name] = verdicts
     return out
+
+
+def failing(claim: Mapping[str, Any], verdict: Verdict) -> bool:
+    """True when a claim does not hold, or has a criterion but could not be measured."""
+    return verdict.holds is False or (
+        bool(claim.get("criterion")) and claim.get("measured") is None
+    )
+
+
+def _swapped_levels(old: Sequence[Sequence[str]], new: Sequence[Sequence[str]]) -> list[int]:
+    return [i for i, (a, b) in enumerate(zip(old, new, strict=True)) if set(a) != set(b)]
+
+
+def kim_qp_count(
+    kind: str, old: Sequence[Sequence[str]], new: Sequence[Sequence[str]]
+) -> tuple[str, int | None]:
+    """Kim 2019's count of QPs per step during a transition, for the stacks of an event.
+
+    The paper states two general counts, both with n = tasks (levels) of the SoT and k
+    the 1-based level: replacing the k-th task, 2n − k + 1 (Sec. III-A, eq. (16); "four"
+    for eq. (13), two tasks), and swapping the k-th and (k+1)-th, 3n − 2k + 2
+    (Sec. III-B; "six" for eq. (17), two tasks). It states none for an insertion or a
+    removal (eq. (11)), a non-consecutive swap or a reorder.
+
+    Args:
+        kind: event kind (:data:`analyzer.schedule.EVENT_KINDS`).
+        old, new: the stacks before and after, levels highest first.
+
+    Returns:
+        (the formula with its numbers, or why there is none; its value or None).
+    """
+    n = len(old)
+    diff = _swapped_levels(old, new) if len(old) == len(new) else []
+    if kind == "replacement" and len(diff) == 1:
+        k = diff[0] + 1
+        return f"2n − k + 1, n = {n}, k = {k} (eq. (16))", 2 * n - k + 1
+    if kind == "swap" and len(diff) == 2 and diff[1] == diff[0] + 1:
+        k = diff[0] + 1
+        return f"3n − 2k + 2, n = {n}, k = {k} (Sec. III-B)", 3 * n - 2 * k + 2
+    if kind == "swap":
+        return f"not stated (levels {diff[0] + 1} ↔ {diff[1] + 1}, not consecutive)", None
+    stated_as = {"insertion": "eq. (11)", "removal": "eq. (11)", "activation": "eq. (11)"}
+    where = f", {stated_as[kind]}" if kind in stated_as else ""
+    return f"not stated ({kind}{where})", None

@@ -2,6 +2,8 @@
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
+``analyzer reproduce`` exits with status 1 when a paper claim does not hold (after
+writing the report), so CI keeps the reproduction honest.
 """
 
 from __future__ import annotations
@@ -35,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument("--cases", nargs="*", default=None, help="only these cases")
     rep.add_argument(
         "--jobs", type=int, default=None, help="worker processes (default: the number of cores)"
+    )
+    rep.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="skip the runs at dt/2 (no continuity order: its claims are not measured)",
     )
     _common_run_flags(rep)
 
@@ -89,15 +96,18 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "reproduce":
         from analyzer.reproduce import reproduce
 
-        reproduce(
+        result = reproduce(
             args.out,
             cases=args.cases,
             codegen=not args.no_codegen,
             figures=not args.no_figures,
             progress=not args.quiet,
             jobs=args.jobs,
+            refine=not args.no_refine,
         )
-        return 0
+        for failure in result.failures:
+            print(f"analyzer: claim does not hold: {failure}", file=sys.stderr)
+        return 1 if result.failures else 0
     if args.command == "report":
         return _cmd_report(args.mcaps, as_json=args.json)
     if args.command == "codegen":

@@ -8,20 +8,54 @@ what those files give.
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import json
 import multiprocessing
 import os
+import tempfile
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from analyzer.case import check_unique_names, list_cases, load_case
+from analyzer.case import Case, check_unique_names, list_cases, load_case
+from analyzer.claims import Verdict, failing, judge_all, kim_qp_count
+from analyzer.schedule import TIME_TOLERANCE
 
 PAPERS = {
     "Lee 2012": "Lee, Mansard, Park 2012 — intermediate desired values (IDV), velocity level",
     "Kim 2019": "Kim et al. 2019 — continuous task transitions in HQP cascades",
 }
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """What ``analyzer reproduce`` wrote and judged.
+
+    Attributes:
+        report: path of ``REPORT.md``.
+        failures: ``case: claim`` of every claim that does not hold (or has a criterion
+            and could not be measured); empty when every judged claim holds.
+    """
+
+    report: Path
+    failures: tuple[str, ...]
+
+
+def refined_case(case: Case) -> Case:
+    """The case with its control period halved (dt/2), for the step refinement order.
+
+    Raises:
+        CaseError: a schedule time or transition end is not a multiple of dt/2 (the
+            refined run would start the event at another step).
+    """
+    dt = case.dt / 2.0
+    for i, e in enumerate(case.schedule):
+        for key, value in (("t", e.t), ("duration", e.duration)):
+            if abs(value / dt - round(value / dt)) * dt > TIME_TOLERANCE:
+                raise case.error(f"schedule[{i}].{key}", f"a multiple of dt/2 = {dt:g} s", value)
+    return dataclasses.replace(case, dt=dt, raw={**case.raw, "dt": dt})
 
 
 def reproduce(
@@ -32,74 +66,145 @@ def reproduce(
     figures: bool = True,
     progress: bool = True,
     jobs: int | None = None,
-) -> Path:
+    refine: bool = True,
+) -> Reproduction:
     """Run the cases (default: every case in ``cases/``) and write ``REPORT.md``.
 
     Every case is validated (and its compiled functions built) before any runs; then the
     cases run in ``jobs`` worker processes (default: the number of cores, at most 2 on
-    this project's machines), longest first. Each case is independent and deterministic,
-    so the results do not depend on ``jobs``; only the wall time does.
+    this project's machines), longest first. With ``refine`` each case also runs at dt/2
+    (:func:`refined_case`, extra jobs of the same pool, logs in a temporary folder) and
+    its ``metrics.json`` gets ``continuity.refinement`` (the order of every event window,
+    :mod:`analyzer.metrics.refinement`) and its claims measured again. Each case is
+    independent and deterministic, so the results do not depend on ``jobs``; only the
+    wall time does.
 
     Returns:
-        The path of the written report.
+        The report path and the claims that do not hold.
     """
     from analyzer.simulation import prepare
 
     paths = list(dict.fromkeys(load_case(c).file for c in cases)) if cases else list_cases()
     loaded = [load_case(p) for p in paths]
     check_unique_names(loaded)
+    refined = [refined_case(c) for c in loaded] if refine else []
     for case in loaded:
         prepare(case, codegen=codegen)  # fail before writing anything; warms the C cache
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(loaded)))
-    order = sorted(range(len(loaded)), key=lambda i: -loaded[i].steps)
-    args = [(str(loaded[i].file), str(out_root), codegen, figures) for i in order]
-    t0 = time.perf_counter()
-    done: list[dict[str, Any]] = []
-    if jobs == 1:
-        for a in args:
-            done.append(_run_one(*a, progress=progress))
-            print(done[-1]["line"], flush=True)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-            futures = [pool.submit(_run_one, *a) for a in args]
-            for f in concurrent.futures.as_completed(futures):
-                done.append(f.result())
-                print(done[-1]["line"], flush=True)
-    wall = time.perf_counter() - t0
+    out_root = Path(out_root)
+    out_root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="refined-", dir=out_root) as tmp:
+        jobs_list = [(c, str(out_root), figures, False) for c in loaded]
+        jobs_list += [(c, tmp, False, True) for c in refined]
+        jobs_list.sort(key=lambda j: -j[0].steps)  # longest first
+        args = [(c, root, codegen, fig, ref) for c, root, fig, ref in jobs_list]
+        n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(args)))
+        t0 = time.perf_counter()
+        done = _run_all(args, n_jobs, progress)
+        wall = time.perf_counter() - t0
     names = [c.name for c in loaded]
-    total_steps = sum(d["steps"] for d in done)
+    if refine:
+        for case in loaded:
+            add_refinement(
+                out_root / case.name / "metrics.json",
+                done[(case.name, False)],
+                done[(case.name, True)],
+                case.dt,
+            )
+    total_steps = sum(d["steps"] for d in done.values())
     summary = {
         "cases": names,
-        "jobs": jobs,
+        "jobs": n_jobs,
+        "refined": bool(refine),
         "wall_time_s": wall,
         "steps": total_steps,
         "steps_per_s": total_steps / wall if wall > 0 else None,
     }
-    (Path(out_root) / "reproduce.json").write_text(json.dumps(summary, indent=2) + "\n")
-    report = Path(out_root) / "REPORT.md"
-    report.write_text(build_report(Path(out_root), names))
+    (out_root / "reproduce.json").write_text(json.dumps(summary, indent=2) + "\n")
+    report = out_root / "REPORT.md"
+    report.write_text(build_report(out_root, names))
+    failures = claim_failures(load_metrics(out_root, names))
     print(
-        f"reproduce: {len(names)} cases, {total_steps} steps in {wall:.1f} s "
-        f"({jobs} processes) -> {report}"
+        f"reproduce: {len(names)} cases{' (and at dt/2)' if refine else ''}, {total_steps} "
+        f"steps in {wall:.1f} s ({n_jobs} processes) -> {report}; "
+        + (f"{len(failures)} claims do not hold" if failures else "every judged claim holds")
     )
-    return report
+    return Reproduction(report, tuple(failures))
+
+
+def _run_all(
+    args: Sequence[tuple[Case, str, bool, bool, bool]], jobs: int, progress: bool
+) -> dict[tuple[str, bool], dict[str, Any]]:
+    """Run the jobs ``(case, out_root, codegen, figures, refined)``; results by
+    ``(case name, refined)``."""
+    done: dict[tuple[str, bool], dict[str, Any]] = {}
+    if jobs == 1:
+        for a in args:
+            res = _run_one(*a, progress=progress)
+            done[(a[0].name, a[4])] = res
+            print(res["line"], flush=True)
+        return done
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
+        futures = {pool.submit(_run_one, *a): (a[0].name, a[4]) for a in args}
+        for f in concurrent.futures.as_completed(futures):
+            done[futures[f]] = f.result()
+            print(done[futures[f]]["line"], flush=True)
+    return done
 
 
 def _run_one(
-    case_file: str, out_root: str, codegen: bool, figures: bool, progress: bool = False
+    case: Case,
+    out_root: str,
+    codegen: bool,
+    figures: bool,
+    refined: bool,
+    progress: bool = False,
 ) -> dict[str, Any]:
-    """Run one case (in a worker process); returns a summary line and the step count."""
-    from analyzer.simulation import run_case
+    """Run one case (in a worker process): a summary line, the step count, and the
+    logged step times (s) and command read back from its MCAP log."""
+    from analyzer.log import read_run
+    from analyzer.simulation import run_case  # the one place reproduce runs a case
 
-    res = run_case(
-        load_case(case_file), Path(out_root), codegen=codegen, progress=progress, figures=figures
-    )
+    res = run_case(case, Path(out_root), codegen=codegen, progress=progress, figures=figures)
+    run = read_run(res.mcap)
+    label = f"{res.name} (dt/2)" if refined else res.name
     line = (
-        f"{res.name:<34} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
+        f"{label:<40} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
         f"({res.steps_per_s:5.0f} steps/s) failed {res.failed_steps}"
     )
-    return {"line": line, "steps": res.steps}
+    return {"line": line, "steps": res.steps, "t": run.t, "command": run.command}
+
+
+def add_refinement(
+    metrics_file: Path, coarse: Mapping[str, Any], fine: Mapping[str, Any], dt: float
+) -> dict[str, Any]:
+    """Add ``continuity.refinement`` to a case's ``metrics.json`` and measure its
+    metrics-only claims again (the continuity order is one of them).
+
+    Args:
+        metrics_file: the ``metrics.json`` of the run at dt (rewritten).
+        coarse, fine: ``t`` (s) and ``command`` arrays of the runs at dt and dt/2.
+        dt: control period of the run at dt (s).
+
+    Returns:
+        The updated metrics.
+    """
+    from analyzer.claims import remeasure_claims
+    from analyzer.metrics.refinement import LEAD_S, refinement_orders, windows_from_events
+
+    metrics = json.loads(metrics_file.read_text())
+    windows = windows_from_events(metrics["continuity"]["events"])
+    metrics["continuity"]["refinement"] = {
+        "dt": dt,
+        "dt_refined": dt / 2.0,
+        "lead_s": LEAD_S,
+        "events": refinement_orders(
+            coarse["t"], coarse["command"], fine["t"], fine["command"], windows
+        ),
+    }
+    metrics["paper_claims"] = remeasure_claims(metrics.get("paper_claims", []), metrics)
+    metrics_file.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics
 
 
 def _fmt(value: Any) -> str:
@@ -118,11 +223,169 @@ def _paper_of(source: str) -> str:
     return next((key for key in PAPERS if source.startswith(key)), "Other")
 
 
+KIM_TIMING_MS = {"with": 0.37, "without": 0.23}
+"""Kim 2019 Sec. V-B: mean controller time per step during the swap scenario (0.37 ±
+0.13 ms) and of the plain 3-task HQP (0.23 ± 0.14 ms); C++ qpOASES, i7 4.2 GHz."""
+
+JUMP_RATIO_NOTE = (
+    "The jump ratio (largest jump inside the event windows over the 99th percentile of "
+    "the jumps outside) is kept as a secondary number: it divides by how much the "
+    "command moves between events, so a smooth transition of a command that sits still "
+    "between events scores ≫ 1 (and a case without events has none). The continuity "
+    "order does not depend on the rest of the run: about 1 when the largest jump in "
+    "the window halves with dt (continuous), about 0 when it stays (a jump)."
+)
+
+
+def load_metrics(out_root: Path, names: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """The ``metrics.json`` of each run name under ``out_root``."""
+    return {n: json.loads((Path(out_root) / n / "metrics.json").read_text()) for n in names}
+
+
+def verdicts(metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, list[Verdict]]:
+    """The verdict of every claim of every run (:func:`analyzer.claims.judge_all`)."""
+    return judge_all({n: m.get("paper_claims", []) for n, m in metrics.items()})
+
+
+def claim_failures(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """``case: claim (criterion)`` of every claim that fails (:func:`analyzer.claims.failing`)."""
+    out = []
+    for name, vs in verdicts(metrics).items():
+        for claim, v in zip(metrics[name].get("paper_claims", []), vs, strict=True):
+            if failing(claim, v):
+                out.append(f"{name}: {claim['claim']} ({v.criterion}: {v.text})")
+    return out
+
+
+def _claims_section(title: str, rows: Mapping[str, Mapping[str, Any]], judged) -> list[str]:
+    lines = [
+        f"## {title}",
+        "",
+        "| case | claim | paper | criterion | measured | verdict | figure |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in rows.items():
+        src = m["case"].get("paper_source", "")
+        fig = f"[figure]({name}/command.png)"
+        claims = m.get("paper_claims", [])
+        if not claims:
+            lines.append(f"| {name} | {src} | | | | | {fig} |")
+        for c, v in zip(claims, judged[name], strict=True):
+            unit = f" {c['unit']}" if c.get("unit") and c.get("measured") is not None else ""
+            lines.append(
+                f"| {name} | {c['claim']} ({src}) | {c['paper']} | {v.criterion or '–'} | "
+                f"{_fmt(c['measured'])}{unit} | **{v.text}** | {fig} |"
+            )
+    return [*lines, ""]
+
+
+def _refinement_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = [
+        "## Continuity by step refinement",
+        "",
+        "Each case also ran at dt/2; per event window J(h) is the largest per-step command "
+        "jump ‖u_k − u_{k−1}‖∞ inside the window (from "
+        f"{_fmt(_lead(metrics))} s before the event to its end + margin) of the run at "
+        "step h, and order = log2(J(dt) / J(dt/2)) (`analyzer/metrics/refinement.py`). "
+        + JUMP_RATIO_NOTE,
+        "",
+        "| case | event | window [s] | J(dt) | J(dt/2) | order | jump ratio of the case |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in metrics.items():
+        ref = m["continuity"].get("refinement")
+        ratio = _fmt(m["continuity"].get("jump_ratio"))
+        if ref is None:
+            lines.append(f"| {name} | not refined | | | | | {ratio} |")
+            continue
+        if not ref["events"]:
+            lines.append(f"| {name} | no event | | | | | {ratio} |")
+        for e in ref["events"]:
+            order = _fmt(e["order"]) if e["order"] is not None else f"– ({e['reason']})"
+            lines.append(
+                f"| {name} | {e['kind']} at {e['t']:g} s | {e['t']:g}–{e['window_end']:g} | "
+                f"{_fmt(e['jump_dt'])} | {_fmt(e['jump_dt2'])} | {order} | {ratio} |"
+            )
+    return [*lines, ""]
+
+
+def _lead(metrics: Mapping[str, Mapping[str, Any]]) -> Any:
+    refs = [m["continuity"].get("refinement") for m in metrics.values()]
+    return next((r["lead_s"] for r in refs if r), None)
+
+
+def _timing_section(kim: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    w, wo = KIM_TIMING_MS["with"], KIM_TIMING_MS["without"]
+    lines = [
+        "## Step time with a transition in progress (Kim 2019 Sec. V-B)",
+        "",
+        f"Kim 2019 reports a mean of {w} ms per step during its swap scenario and {wo} ms "
+        f"for the plain 3-task HQP (ratio {w / wo:.2f}; C++ qpOASES on an i7 at 4.2 GHz). "
+        "Ours: the median controller time of the steps inside an event (schedule "
+        "transition or activation in transit, without the window margin) over the median "
+        "of the other steps of the SAME run (`timing.transition`). The absolute times "
+        "are from a different machine and implementation (Python loop, generated C, the "
+        "machine above): only the ratio compares.",
+        "",
+        "| case | steps in transition | median in transition [ms] | median without [ms] | "
+        "ratio | paper ratio | paper [ms] (different machine) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in kim.items():
+        tr = m["timing"].get("transition") or {}
+        ratio = _fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"– ({tr.get('reason')})"
+        lines.append(
+            f"| {name} | {tr.get('steps_in', '–')} | {_ms(tr.get('median_in_s'))} | "
+            f"{_ms(tr.get('median_out_s'))} | {ratio} | {w / wo:.2f} | {w} / {wo} |"
+        )
+    return [*lines, ""]
+
+
+def _ms(x: Any) -> str:
+    return "–" if x is None else f"{1e3 * x:.3f}"
+
+
+def _stack(stack: Sequence[Sequence[str]]) -> str:
+    return " < ".join("+".join(level) for level in stack)
+
+
+def _qp_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = [
+        "## QPs per step during the transitions (Kim 2019 Sec. III)",
+        "",
+        "The paper's count for the event's stacks (n tasks, k the 1-based level; Ta < Tb: "
+        "Ta has the higher priority) beside the largest count logged in `/analyzer/solver` "
+        "while the transition is in progress (`schedule_events`, or the window of a "
+        "state-driven activation). Our counts are lower for swaps of equality tasks: "
+        "references stop after the swapped pair (`analyzer/controllers/hqp/transitions.py`).",
+        "",
+        "| case | event | stacks | paper's formula | paper | logged QPs/step |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, m in metrics.items():
+        if m["case"].get("controller") != "hqp" or m["case"].get("transition") != "hqp":
+            continue
+        for e in m.get("schedule_events", []):
+            formula, value = kim_qp_count(e["kind"], e["old"], e["new"])
+            lines.append(
+                f"| {name} | {e['kind']} at {e['t']:g} s | {_stack(e['old'])} → "
+                f"{_stack(e['new'])} | {formula} | {_fmt(value)} | {_fmt(e['qp_count_max'])} |"
+            )
+        for e in m["continuity"].get("events", []):
+            kinds = set(e["kind"].split("+"))
+            if kinds <= {"activation", "deactivation"}:
+                formula, _ = kim_qp_count(e["kind"], [], [])
+                lines.append(
+                    f"| {name} | {e['kind']} at {e['t']:.4g} s | {e['label']} | "
+                    f"{formula} | – | {_fmt(e['qp_count_max'])} |"
+                )
+    return [*lines, ""]
+
+
 def build_report(out_root: Path, names: Sequence[str]) -> str:
     """The Markdown report of the runs ``names`` from their ``metrics.json`` files only."""
-    metrics: dict[str, Mapping[str, Any]] = {}
-    for name in names:
-        metrics[name] = json.loads((out_root / name / "metrics.json").read_text())
+    metrics = load_metrics(out_root, names)
+    judged = verdicts(metrics)
     summary_path = out_root / "reproduce.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     lines = [
@@ -130,6 +393,8 @@ def build_report(out_root: Path, names: Sequence[str]) -> str:
         "",
         "Generated by `analyzer reproduce` (see README) from the `metrics.json` files listed",
         "at the end; `tests/test_reproduce.py` checks that this file is exactly what they give.",
+        "Each claim is judged by its criterion (declared with the claim in the case file); "
+        "`analyzer reproduce` exits with status 1 when one does not hold.",
         "",
     ]
     env = next(iter(metrics.values()), {}).get("environment", {})
@@ -143,42 +408,45 @@ def build_report(out_root: Path, names: Sequence[str]) -> str:
         lines += [
             f"Whole run: {summary['steps']} control steps in "
             f"{summary['wall_time_s']:.1f} s ({summary['steps_per_s']:.0f} steps/s, "
-            "logs and figures included).",
+            "logs and figures included"
+            + (", runs at dt/2 included" if summary.get("refined") else "")
+            + ").",
             "",
         ]
+    failures = claim_failures(metrics)
+    total = sum(len(m.get("paper_claims", [])) for m in metrics.values())
+    holding = sum(v.holds is True for vs in judged.values() for v in vs)
+    lines += [f"Verdicts: {holding} of {total} claims hold."]
+    lines += ["", *[f"- does not hold: {f}" for f in failures], ""] if failures else [""]
+    by_paper: dict[str, dict[str, Mapping[str, Any]]] = {}
+    for n, m in metrics.items():
+        by_paper.setdefault(_paper_of(m.get("case", {}).get("paper_source", "")), {})[n] = m
     for paper, title in [*PAPERS.items(), ("Other", "Other cases")]:
-        rows = [
-            (n, m)
-            for n, m in metrics.items()
-            if _paper_of(m.get("case", {}).get("paper_source", "")) == paper
-        ]
-        if not rows:
-            continue
-        lines += [
-            f"## {title}",
-            "",
-            "| case | claim | paper | measured | figure |",
-            "|---|---|---|---|---|",
-        ]
-        for name, m in rows:
-            src = m["case"].get("paper_source", "")
-            claims = m.get("paper_claims", [])
-            fig = f"[figure]({name}/command.png)"
-            if not claims:
-                lines.append(f"| {name} | {src} | | | {fig} |")
-            for c in claims:
-                unit = f" {c['unit']}" if c.get("unit") else ""
-                lines.append(
-                    f"| {name} | {c['claim']} ({src}) | {c['paper']} | "
-                    f"{_fmt(c['measured'])}{unit} | {fig} |"
-                )
-        lines.append("")
-    lines += [
+        if by_paper.get(paper):
+            lines += _claims_section(title, by_paper[paper], judged)
+    lines += _refinement_section(metrics)
+    if by_paper.get("Kim 2019"):
+        lines += _timing_section(by_paper["Kim 2019"])
+    lines += _qp_section(metrics)
+    lines += _all_runs_section(metrics)
+    lines += ["", "Sources:", ""] + [f"- `{n}/metrics.json`" for n in metrics] + [""]
+    return "\n".join(lines)
+
+
+def _min_order(m: Mapping[str, Any]) -> Any:
+    ref = m["continuity"].get("refinement") or {}
+    orders = [e["order"] for e in ref.get("events", []) if e.get("order") is not None]
+    return min(orders) if orders else None
+
+
+def _all_runs_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    lines = [
         "## All runs",
         "",
-        "| case | controller | transition | level | steps | failed | jump ratio | "
-        "max jump | max priority violation | median step µs | p99 step µs | QPs/step |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| case | controller | transition | level | steps | failed | min continuity order | "
+        "jump ratio | max jump | max priority violation | median step µs | p99 step µs | "
+        "QPs/step |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, m in metrics.items():
         c, cont, tim = m["case"], m["continuity"], m["timing"]
@@ -187,10 +455,10 @@ def build_report(out_root: Path, names: Sequence[str]) -> str:
         ]
         lines.append(
             f"| {name} | {c['controller']} | {c['transition']} | {c['level']} | {m['steps']} | "
-            f"{m['failed_steps']['count']} | {_fmt(cont.get('jump_ratio'))} | "
+            f"{m['failed_steps']['count']} | {_fmt(_min_order(m))} | "
+            f"{_fmt(cont.get('jump_ratio'))} | "
             f"{_fmt(cont.get('max_command_jump'))} | {_fmt(max(pv) if pv else None)} | "
             f"{_fmt(1e6 * tim['median_s'])} | {_fmt(1e6 * tim['p99_s'])} | "
             f"{tim['qp_count_min']}–{tim['qp_count_max']} |"
         )
-    lines += ["", "Sources:", ""] + [f"- `{n}/metrics.json`" for n in metrics] + [""]
-    return "\n".join(lines)
+    return lines

@@ -18,7 +18,8 @@ from analyzer.metrics.continuity import (
 )
 from analyzer.metrics.failures import failed_steps
 from analyzer.metrics.priority import priority_violation, schedule_in_progress
-from analyzer.metrics.timing import timing_metrics
+from analyzer.metrics.refinement import continuity_order, refinement_orders
+from analyzer.metrics.timing import schedule_qp_counts, timing_metrics, transition_timing
 
 
 def compute_metrics(run: Any) -> dict[str, Any]:
@@ -29,11 +30,17 @@ def compute_metrics(run: Any) -> dict[str, Any]:
 
     Returns:
         ``name, control_level, steps, duration_s, failed_steps, continuity,
-        priority_violation, timing``.
+        priority_violation, timing`` (with ``timing.transition``: step time with a
+        transition in progress over without) and ``schedule_events`` (stacks and QP
+        counts of each schedule event). ``continuity.refinement`` (the step refinement
+        order) needs a second run at dt/2 and is added by ``analyzer reproduce``.
     """
     t = run.t
     windows = event_windows(run)
-    in_event = schedule_in_progress(t, schedule_events(run.case, run.path))
+    events = schedule_events(run.case, run.path)
+    in_event = schedule_in_progress(t, events)
+    timing = timing_metrics(run.step_time_s, run.qp_count)
+    timing["transition"] = transition_timing(t, run.step_time_s, windows)
     return {
         "name": run.name,
         "control_level": run.control_level,
@@ -42,7 +49,8 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         "failed_steps": failed_steps(t, run.found),
         "continuity": continuity_metrics(t, run.command, run.qp_count, windows),
         "priority_violation": priority_violation(run.tasks, in_event),
-        "timing": timing_metrics(run.step_time_s, run.qp_count),
+        "timing": timing,
+        "schedule_events": schedule_qp_counts(t, run.qp_count, events),
     }
 
 
@@ -52,9 +60,13 @@ __all__ = [
     "command_jumps",
     "compute_metrics",
     "continuity_metrics",
+    "continuity_order",
     "event_windows",
     "failed_steps",
     "priority_violation",
+    "refinement_orders",
     "schedule_events",
+    "schedule_qp_counts",
     "timing_metrics",
+    "transition_timing",
 ]
