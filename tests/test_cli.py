@@ -90,3 +90,33 @@ def test_run_then_report_side_by_side(tmp_path):
 def test_report_on_missing_file_is_a_clear_error(tmp_path):
     res = analyzer("report", str(tmp_path / "nope.mcap"))
     assert res.returncode == 2 and "nope.mcap" in res.stderr and "Traceback" not in res.stderr
+
+
+ORDER_CRITERION = 'criterion = { op = ">=", value = 0.8, why = "J halves with dt: continuous" }'
+CLOSEST_CRITERION = 'criterion = { op = "<", value = 0.001 }'
+
+
+@pytest.mark.parametrize(
+    ("order_criterion", "rc"),
+    [
+        ('criterion = { op = ">=", value = 0.8 }', 0),  # continuous IDV: holds
+        ('criterion = { op = "<", value = 0.3 }', 1),  # "it jumps": does not hold
+    ],
+)
+def test_reproduce_exit_status_judges_the_claims(tmp_path, order_criterion, rc):
+    path = write_case(
+        tmp_path,
+        "tiny_idv",
+        **{
+            ORDER_CRITERION: order_criterion,
+            CLOSEST_CRITERION: 'criterion = { op = "<", value = 10.0 }',  # not converged yet
+        },
+    )
+    out = tmp_path / "out"
+    res = analyzer("reproduce", "--cases", str(path), "--out", str(out), "--quiet", "--jobs", "1")
+    assert res.returncode == rc, res.stderr
+    report = (out / "tiny_idv" / ".." / "REPORT.md").read_text()  # written in both cases
+    assert "| tiny_idv | continuity of the command" in report
+    assert ("**does not hold**" in report) == (rc == 1)
+    assert ("claim does not hold: tiny_idv: continuity of the command" in res.stderr) == (rc == 1)
+    assert not list(out.glob("refined-*")), "the runs at dt/2 leave no folder behind"

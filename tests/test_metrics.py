@@ -254,3 +254,32 @@ def test_empty_run():
     m = compute_metrics(run)
     assert m["steps"] == 0 and m["continuity"]["max_command_jump"] is None
     json.dumps(m, allow_nan=False)
+
+
+def test_step_time_with_a_transition_over_without():
+    step_time = np.full(K, 1e-4)
+    step_time[100:151] = 3e-4  # t in [1.0, 1.5]: the event itself, not its margin
+    step_time[0] = 5e-2  # a warm-up step moves a mean, not the median
+    run = make_run(ramp(), schedule=stack_change(1.0, 0.5), step_time=step_time)
+    tr = compute_metrics(run)["timing"]["transition"]
+    assert (tr["steps_in"], tr["steps_out"]) == (51, K - 51)
+    assert tr["median_in_s"] == pytest.approx(3e-4) and tr["median_out_s"] == pytest.approx(1e-4)
+    assert tr["ratio"] == pytest.approx(3.0) and tr["reason"] is None
+    short = compute_metrics(make_run(ramp(), schedule=stack_change(1.0, 0.05)))["timing"]
+    assert short["transition"]["ratio"] is None  # 6 steps in transition
+    assert "6 steps in transition" in short["transition"]["reason"]
+    assert compute_metrics(make_run(ramp()))["timing"]["transition"]["steps_in"] == 0
+
+
+def test_schedule_events_carry_stacks_and_qp_counts_in_progress():
+    qp = np.ones(K, dtype=int)
+    qp[100:106] = 3  # t in [1.0, 1.05], the transition
+    qp[106:130] = 2  # after it, inside the margin: not in progress
+    run = make_run(ramp(), schedule=stack_change(1.0, 0.05), qp=qp)
+    (ev,) = compute_metrics(run)["schedule_events"]
+    assert ev["kind"] == "insertion" and ev["old"] == [["ee"]] and ev["new"] == [["ee"], ["post"]]
+    assert (ev["qp_count_min"], ev["qp_count_max"]) == (3, 3)
+    (abrupt,) = compute_metrics(make_run(ramp(), schedule=stack_change(1.0, 0.0), qp=qp))[
+        "schedule_events"
+    ]
+    assert (abrupt["qp_count_min"], abrupt["qp_count_max"]) == (3, 3)  # the step at t alone
