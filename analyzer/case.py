@@ -33,7 +33,9 @@ on_failure             no         ``hold`` (default: keep the last good command)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import difflib
 import re
 import tomllib
 from collections.abc import Mapping
@@ -124,6 +126,87 @@ class Case:
         """
         merged = {**dict(self.controller_options), **options}
         return dataclasses.replace(self, controller_options=merged)
+
+    def with_values(self, values: Mapping[str, Any]) -> Case:
+        """This case with dotted keys set in its raw table, re-read like a case file.
+
+        Keys (the grammar of ``analyzer sweep --set``): a top-level key (``dt``,
+        ``duration``, ``controller``, ``transition``, ...), a key inside a top-level table
+        (``controller_options.<option>``, ``initial.q``, ``log.tf_rate_hz``),
+        ``tasks.<task name>.<key>`` (the task chosen by its ``name``; deeper keys walk nested
+        tables: ``tasks.jl1.activation.buffer``), ``schedule.<i>.<key>`` (0-based entry)
+        and ``schedule.*.<key>`` (every entry after the first). Example::
+
+            case.with_values({"dt": 0.001, "tasks.ee.gain": 10.0})
+
+        The values are applied to a deep copy of :attr:`raw`, which is validated again by
+        :func:`parse_case` (the reader of case files), so the result logs the applied
+        values in its ``analyzer.case`` metadata. The name and the file are kept. Keys that
+        need the robot model (task keys, controller options) are checked when the case is
+        prepared (:func:`analyzer.simulation.prepare`).
+
+        Args:
+            values: dotted key -> TOML value (number, string, bool, list or table).
+
+        Returns:
+            A new, validated case; this one is left unchanged.
+
+        Raises:
+            CaseError: an unknown key (naming the closest existing names) or a value the
+                case reader refuses (naming the key path).
+        """
+        raw = copy.deepcopy(dict(self.raw))
+        for key, value in values.items():
+            _set_dotted(raw, key, value, self.file)
+        return parse_case(raw, self.file)
+
+
+def _closest(word: str, names: list[str]) -> str:
+    close = difflib.get_close_matches(word, names, n=3, cutoff=0.5)
+    return f"closest: {', '.join(close)}; " if close else ""
+
+
+def _set_dotted(raw: dict[str, Any], key: str, value: Any, file: Path | None) -> None:
+    """Set dotted ``key`` (grammar of :meth:`Case.with_values`) in ``raw`` in place."""
+    parts = key.split(".")
+    head = parts[0]
+    if not all(parts) or head not in _TOP_KEYS:
+        names = sorted(_TOP_KEYS)
+        raise CaseError(file, key, f"a case key ({_closest(head, names)}one of {names})", key)
+    if head == "tasks":
+        tasks = [t for t in raw.get("tasks", []) if isinstance(t, dict)]
+        names = [str(t.get("name")) for t in tasks]
+        if len(parts) < 3:
+            raise CaseError(file, key, "tasks.<task name>.<key>", key)
+        if parts[1] not in names:
+            raise CaseError(
+                file, key, f"the name of a task ({_closest(parts[1], names)}tasks: {names})", key
+            )
+        _set_nested(tasks[names.index(parts[1])], parts[2:], value, key, file)
+        return
+    if head == "schedule":
+        entries = raw.get("schedule", [])
+        n = len(entries) if isinstance(entries, list) else 0
+        if len(parts) < 3 or not (parts[1] == "*" or parts[1].isdigit()):
+            raise CaseError(file, key, "schedule.<i>.<key> or schedule.*.<key>", key)
+        chosen = range(1, n) if parts[1] == "*" else [int(parts[1])]
+        if not chosen or max(chosen) >= n or not all(isinstance(entries[i], dict) for i in chosen):
+            raise CaseError(file, key, f"an entry of the schedule (0 to {n - 1}; * = 1 on)", key)
+        for i in chosen:
+            _set_nested(entries[i], parts[2:], value, key, file)
+        return
+    _set_nested(raw, parts, value, key, file)
+
+
+def _set_nested(table: dict[str, Any], parts: list[str], value: Any, key: str, file) -> None:
+    """``table[parts[0]][parts[1]]... = value``, creating missing intermediate tables."""
+    for i, part in enumerate(parts[:-1]):
+        sub = table.setdefault(part, {})
+        if not isinstance(sub, dict):
+            path = ".".join(parts[: i + 1])
+            raise CaseError(file, key, f"{path} to be a table to set a key in", sub)
+        table = sub
+    table[parts[-1]] = copy.deepcopy(value)
 
 
 def resolve_case_path(name_or_path: str | Path) -> Path:

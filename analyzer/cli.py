@@ -1,4 +1,4 @@
-"""Command line: ``analyzer run | reproduce | report | list | codegen``.
+"""Command line: ``analyzer run | reproduce | report | list | codegen | sweep``.
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
@@ -15,6 +15,7 @@ from pathlib import Path
 from analyzer.errors import AnalyzerError
 
 DEFAULT_OUT = Path("results")
+DEFAULT_SWEEP_OUT = DEFAULT_OUT / "sweeps"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -43,6 +44,32 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
     sub.add_parser("list", help="list the shipped cases")
+
+    sw = sub.add_parser(
+        "sweep",
+        help="run a case over a grid of values (process pool or Dask cluster)",
+        description="Run every combination of a grid of case values. Exit 0: every row ok; "
+        "1: some row is an error; 2: a bad sweep (nothing is run).",
+    )
+    sw.add_argument("case_or_sweep", help="a case (name or path) or a sweep file (sweeps/)")
+    sw.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="swept dotted key (dt, tasks.<task>.gain, schedule.1.duration, ...) and its "
+        "values (TOML literals, bare words are strings); adds to or overrides the file's grid",
+    )
+    sw.add_argument("--out", type=Path, default=DEFAULT_SWEEP_OUT, help="output root")
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument("--jobs", type=int, default=None, help="pool workers (default: cores)")
+    engine.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT"
+    )
+    sw.add_argument("--resume", action="store_true", help="run only missing or failed rows")
+    sw.add_argument("--no-logs", action="store_true", help="keep metrics.json, not run.mcap")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     cg = sub.add_parser(
         "codegen",
@@ -100,6 +127,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "report":
         return _cmd_report(args.mcaps, as_json=args.json)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
     if args.command == "codegen":
         from analyzer.codegen import codegen_main
 
@@ -136,6 +165,40 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         )
         print(format_metrics_summary(dict(res.metrics or {})))
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from analyzer.errors import CaseError
+    from analyzer.sweep import load_spec, parse_set, run_sweep
+
+    if args.jobs is not None and args.jobs < 1:
+        raise CaseError(None, "--jobs", "a number of workers >= 1", args.jobs)
+    spec = load_spec(args.case_or_sweep, [parse_set(s) for s in args.sets])
+    result = run_sweep(
+        spec,
+        args.out,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        logs=not args.no_logs,
+        progress=not args.quiet,
+    )
+    if result.interrupted:
+        print(
+            f"analyzer: interrupted: {len(result.rows)} finished rows in "
+            f"{result.sweep_dir / 'sweep.csv'} (--resume runs the rest)",
+            file=sys.stderr,
+        )
+        return result.exit_code
+    if not args.quiet:
+        errors = [r for r in result.rows if r.get("status") != "ok"]
+        print(
+            f"{spec.name}: {result.ran} runs in {result.wall_time_s:.1f} s"
+            f" ({result.kept} kept), {len(errors)} errors -> {result.sweep_dir}"
+        )
+        for r in errors:
+            print(f"  {r['run']}: {r['error']}")
+    return result.exit_code
 
 
 def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:

@@ -1,0 +1,174 @@
+"""``SWEEP.md`` and the figures of a sweep, from its rows only.
+
+For each swept key whose values are numbers (at least two distinct), one PNG
+``<key>.png`` with one panel per main metric (:data:`analyzer.sweep.derived.MAIN_METRICS`)
+against that key, one line per combination of the other keys. An axis is logarithmic when
+its positive values span a decade or more. ``SWEEP.md`` holds the table (swept keys, status
+and main metrics; every column is in ``sweep.csv``), the figures and, per line of the
+largest in-window jump, its log-log slope (least squares of log jump on log key): on a
+``dt`` sweep it is ≈ 1 for a continuous transition (the jump per step shrinks with the
+period) and ≈ 0 for an abrupt one.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from analyzer.report.figures import DPI, _save
+from analyzer.report.tables import _fmt
+from analyzer.sweep.derived import MAIN_METRICS
+from analyzer.sweep.spec import SweepSpec, describe
+
+SLOPE_METRIC = "sweep.window_max_jump"
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        return None
+    return float(v)
+
+
+def numeric_keys(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The swept keys whose values are all numbers, with at least two distinct values."""
+    out = []
+    for k in keys:
+        values = [_number(r.get(k)) for r in rows]
+        if values and None not in values and len(set(values)) >= 2:
+            out.append(k)
+    return out
+
+
+def spans_decade(values: Sequence[float]) -> bool:
+    """True when the positive finite ``values`` span a factor of 10 or more."""
+    pos = [v for v in values if v is not None and v > 0 and math.isfinite(v)]
+    return len(pos) >= 2 and max(pos) / min(pos) >= 10.0 - 1e-9
+
+
+def lines(
+    key: str, keys: Sequence[str], rows: Sequence[Mapping[str, Any]], metric: str
+) -> dict[str, tuple[list[float], list[float]]]:
+    """Label of the other keys' values -> (x, y) sorted by x, ok rows with a number only."""
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    for r in rows:
+        y = _number(r.get(metric))
+        if r.get("status") != "ok" or y is None:
+            continue
+        label = describe({k: r.get(k) for k in keys if k != key}) or "all"
+        xs, ys = out.setdefault(label, ([], []))
+        xs.append(float(r[key]))
+        ys.append(y)
+    for label, (xs, ys) in out.items():
+        order = np.argsort(xs)
+        out[label] = ([xs[i] for i in order], [ys[i] for i in order])
+    return out
+
+
+def loglog_slope(xs: Sequence[float], ys: Sequence[float]) -> float | None:
+    """Least-squares slope of log y on log x (None with fewer than 2 positive points)."""
+    pts = [(x, y) for x, y in zip(xs, ys, strict=True) if x > 0 and y > 0]
+    if len(pts) < 2 or len({x for x, _ in pts}) < 2:
+        return None
+    lx, ly = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+def file_stem(key: str) -> str:
+    """A file name for a key (``schedule.1.duration`` -> ``schedule.1.duration``; ``*`` -> all)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", key.replace("*", "all"))
+
+
+def key_figure(
+    key: str, keys: Sequence[str], rows: Sequence[Mapping[str, Any]], path: Path, title: str
+) -> Path:
+    """The main metrics against ``key`` (one panel each), one line per other combination."""
+    n = len(MAIN_METRICS)
+    fig = Figure(figsize=(11.0, 2.6 * math.ceil(n / 2) + 0.6), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    fig.suptitle(title)
+    xs_all = [float(r[key]) for r in rows]
+    for i, (metric, label) in enumerate(MAIN_METRICS):
+        ax = fig.add_subplot(math.ceil(n / 2), 2, i + 1)
+        ax.grid(True, alpha=0.3, which="both")
+        data = lines(key, keys, rows, metric)
+        for name, (xs, ys) in data.items():
+            ax.plot(xs, ys, marker="o", ms=4, label=name)
+        ax.set_xlabel(key)
+        ax.set_ylabel(label, fontsize=8)
+        if spans_decade(xs_all):
+            ax.set_xscale("log")
+        if spans_decade([y for _, ys in data.values() for y in ys]):
+            ax.set_yscale("log")
+        if not data:
+            ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
+        if i == 0 and 1 < len(data) <= 12:
+            ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    metrics = [m for m, _ in MAIN_METRICS]
+    head = ["run", *keys, "status", *metrics, "failed_steps.count"]
+    out = ["| " + " | ".join(f"`{h}`" for h in head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [str(r.get("run"))]
+        cells += [describe({k: r.get(k)}).split("=", 1)[1] for k in keys]
+        cells.append(str(r.get("status")) if r.get("status") == "ok" else f"error: {r['error']}")
+        cells += [_fmt(r.get(m)) for m in [*metrics, "failed_steps.count"]]
+        out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return out
+
+
+def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> list[Path]:
+    """Write the figures and ``SWEEP.md`` of a finished sweep; returns the files written."""
+    keys = spec.keys
+    ok = sum(r.get("status") == "ok" for r in rows)
+    written: list[Path] = []
+    text = [
+        f"# Sweep `{spec.name}`",
+        "",
+        f"Case `{spec.case.name}` ({spec.case.description or 'no description'}); "
+        + (f"sweep file `{spec.file.name}`; " if spec.file else "")
+        + f"{len(rows)} runs, {ok} ok, {len(rows) - ok} error.",
+        "",
+        "Grid (Cartesian product; keys joined by commas vary together):",
+        "",
+        *[
+            f"- `{k}` = {', '.join(describe({k: v}).split('=', 1)[1] for v in vs)}"
+            for k, vs in spec.grid.items()
+        ],
+        "",
+        "Every column (all scalars of each run's `metrics.json`) is in `sweep.csv` / "
+        "`sweep.json`; the definitions of the `sweep.*` columns are in "
+        "`analyzer/sweep/derived.py`.",
+        "",
+        "## Table",
+        "",
+        *_table(keys, rows),
+    ]
+    for key in numeric_keys(keys, rows):
+        path = key_figure(key, keys, rows, sweep_dir / f"{file_stem(key)}.png", spec.name)
+        written.append(path)
+        text += ["", f"## Against `{key}`", "", f"![{key}]({path.name})", ""]
+        slopes = {
+            name: loglog_slope(xs, ys)
+            for name, (xs, ys) in lines(key, keys, rows, SLOPE_METRIC).items()
+        }
+        text += [
+            f"Log-log slope of `{SLOPE_METRIC}` against `{key}` (1: the jump shrinks like "
+            f"`{key}`, 0: it does not depend on it):",
+            "",
+            "| line | slope |",
+            "|---|---|",
+            *[f"| {name} | {_fmt(s, '.3f')} |" for name, s in slopes.items()],
+        ]
+    md = sweep_dir / "SWEEP.md"
+    md.write_text("\n".join(text) + "\n", encoding="utf-8")
+    return [*written, md]

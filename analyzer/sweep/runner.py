@@ -1,0 +1,225 @@
+"""``analyzer sweep``: validate every combination, dispatch the runs, keep the table current.
+
+Order of work (the contract of the command):
+
+1. every combination is applied to the case and validated by the same reader as
+   ``analyzer run`` (:meth:`Case.with_values`, then ``prepare``, which also compiles the
+   generated C once per distinct Function into the shared cache, so workers only load
+   it); a bad one raises :class:`CaseError` naming the key and the combination, before any
+   folder exists;
+2. with ``resume``, the rows of the earlier ``sweep.json`` with ``status = ok`` are kept
+   and their runs are not touched; every other combination runs;
+3. each finished row rewrites ``sweep.json`` and ``sweep.csv`` atomically, so an
+   interrupt (Ctrl-C, SIGTERM) leaves a complete table of the finished rows;
+4. at the end, ``SWEEP.md`` and the figures (:mod:`analyzer.sweep.report`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from analyzer.errors import CaseError
+from analyzer.sweep.engines import RunJob, dask_rows, pool_rows, run_loop, sequential_rows
+from analyzer.sweep.spec import SweepSpec, apply, describe, expand, guilty_key
+from analyzer.sweep.table import read_rows, write_table
+
+EXIT_OK, EXIT_ERRORS, EXIT_INTERRUPTED = 0, 1, 130
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did.
+
+    Attributes:
+        sweep_dir: the sweep folder.
+        rows: the table, in grid order (finished rows only when interrupted).
+        ran: runs executed by this call.
+        kept: finished rows kept from an earlier call (``resume``).
+        interrupted: Ctrl-C or SIGTERM stopped it.
+        wall_time_s: time of the dispatch (validation excluded), s.
+    """
+
+    sweep_dir: Path
+    rows: tuple[Mapping[str, Any], ...]
+    ran: int
+    kept: int
+    interrupted: bool
+    wall_time_s: float
+
+    @property
+    def exit_code(self) -> int:
+        """0 every row ok, 1 some row is an error, 130 interrupted."""
+        if self.interrupted:
+            return EXIT_INTERRUPTED
+        return EXIT_ERRORS if any(r.get("status") != "ok" for r in self.rows) else EXIT_OK
+
+
+def sweep_jobs(
+    spec: SweepSpec, sweep_dir: Path, *, logs: bool = True, codegen: bool = True
+) -> list[RunJob]:
+    """Every combination as a validated :class:`RunJob` (nothing is written but the C cache).
+
+    Raises:
+        CaseError: the first bad combination, naming the swept key (when the error is about
+            one) and the whole combination.
+    """
+    prepare, _ = run_loop()
+    jobs = []
+    for combo in expand(spec):
+        try:
+            case = apply(spec, combo)
+            prepare(case, codegen=codegen)
+        except CaseError as exc:
+            key = guilty_key(spec.case, combo.values, exc) or exc.key
+            where = "" if key == exc.key else f"; case key {exc.key}"
+            raise CaseError(
+                spec.file or spec.case.file,
+                key,
+                f"{exc.expected} (combination {describe(combo.values)}{where})",
+                exc.value,
+            ) from None
+        jobs.append(
+            RunJob(combo.run, dict(combo.values), case, str(sweep_dir.resolve()), logs, codegen)
+        )
+    return jobs
+
+
+def header(spec: SweepSpec) -> dict[str, Any]:
+    """The ``sweep.json`` fields beside the rows."""
+    return {
+        "name": spec.name,
+        "case": spec.case.name,
+        "case_file": "" if spec.case.file is None else str(spec.case.file),
+        "sweep_file": "" if spec.file is None else str(spec.file),
+        "keys": list(spec.keys),
+        "grid": {k: list(v) for k, v in spec.grid.items()},
+    }
+
+
+class _Progress:
+    """One line on stderr: runs done / total and ETA (only on a terminal)."""
+
+    def __init__(self, name: str, total: int, enabled: bool) -> None:
+        self.name, self.total, self.done = name, total, 0
+        self.enabled = enabled and total > 0 and sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self._draw()
+
+    def advance(self) -> None:
+        self.done += 1
+        self._draw()
+
+    def _draw(self) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / self.done * (self.total - self.done) if self.done else float("nan")
+        bar = "#" * (30 * self.done // self.total)
+        sys.stderr.write(
+            f"\r{self.name:<28} [{bar:<30}] {self.done}/{self.total} runs  ETA {eta:6.0f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + " " * 90 + "\r")
+            sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt like Ctrl-C (main thread only)."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_root: Path,
+    *,
+    jobs: int | None = None,
+    scheduler: Any = None,
+    resume: bool = False,
+    logs: bool = True,
+    progress: bool = True,
+    codegen: bool = True,
+    report: bool = True,
+) -> SweepResult:
+    """Run a sweep into ``out_root/<spec.name>/`` (see the module docstring).
+
+    Args:
+        spec: the sweep (:func:`analyzer.sweep.spec.load_spec`).
+        out_root: parent of the sweep folder (``results/sweeps`` by default in the CLI).
+        jobs: pool workers (default: the machine's cores; 1 runs in this process).
+        scheduler: a Dask scheduler address or cluster object; replaces the pool.
+        resume: keep the earlier table's finished rows and run only the others.
+        logs: keep each run's ``run.mcap`` (``--no-logs``: False).
+        progress: one progress bar for the sweep (on a terminal only).
+        codegen: generated C (default) or interpreted CasADi Functions.
+        report: write ``SWEEP.md`` and the figures at the end.
+
+    Raises:
+        CaseError: a bad combination (nothing is run nor written).
+    """
+    sweep_dir = Path(out_root) / spec.name
+    all_jobs = sweep_jobs(spec, sweep_dir, logs=logs, codegen=codegen)
+    order = [j.run for j in all_jobs]
+    previous = read_rows(sweep_dir) if resume else {}
+    rows = {
+        run: row
+        for run, row in previous.items()
+        if run in order and row.get("status") == "ok" and (sweep_dir / row["run_dir"]).is_dir()
+    }
+    kept = len(rows)
+    todo = [j for j in all_jobs if j.run not in rows]
+
+    def table() -> tuple[Mapping[str, Any], ...]:
+        return tuple(rows[r] for r in order if r in rows)
+
+    write_table(sweep_dir, header(spec), spec.keys, table())
+    if scheduler is not None:
+        engine = dask_rows(todo, scheduler)
+    elif (jobs or os.cpu_count() or 1) == 1:
+        engine = sequential_rows(todo)
+    else:
+        engine = pool_rows(todo, min(jobs or os.cpu_count() or 1, max(1, len(todo))))
+    bar = _Progress(spec.name, len(todo), progress)
+    start, ran, interrupted = time.perf_counter(), 0, False
+    try:
+        with sigterm_as_interrupt():
+            for row in engine:
+                rows[str(row["run"])] = row
+                ran += 1
+                write_table(sweep_dir, header(spec), spec.keys, table())
+                bar.advance()
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        engine.close()
+        bar.close()
+        write_table(sweep_dir, header(spec), spec.keys, table())
+    wall = time.perf_counter() - start
+    if report and not interrupted:
+        from analyzer.sweep.report import write_report
+
+        write_report(sweep_dir, spec, table())
+    return SweepResult(sweep_dir, table(), ran, kept, interrupted, wall)
