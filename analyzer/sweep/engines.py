@@ -177,7 +177,7 @@ def dask_rows(jobs: Sequence[RunJob], address: Any) -> Iterator[dict[str, Any]]:
     """
     from distributed import Client, as_completed
 
-    with Client(address, set_as_default=False) as client:
+    with Client(address) as client:  # as_completed looks the client up as the default
         token = uuid.uuid4().hex[:8]  # a fresh key per sweep: never reuse another's result
         futures = client.map(run_one, jobs, key=[f"analyzer-run-{j.run}-{token}" for j in jobs])
         by_key = {f.key: job for f, job in zip(futures, jobs, strict=True)}
