@@ -9,7 +9,7 @@ import json
 import pytest
 
 from analyzer.sweep.derived import derived_columns
-from analyzer.sweep.report import lines, loglog_slope, numeric_keys, spans_decade
+from analyzer.sweep.report import geometric, lines, loglog_slope, numeric_keys, spans_decade
 from analyzer.sweep.table import columns, csv_text, flatten, is_timing, read_rows, write_table
 
 
@@ -76,6 +76,8 @@ def test_slopes_and_log_axes():
     assert loglog_slope(dts, [1.6, 1.6, 1.6]) == pytest.approx(0.0, abs=1e-12)
     assert loglog_slope(dts, [x**2 for x in dts]) == pytest.approx(2.0)
     assert loglog_slope([1.0], [1.0]) is None and loglog_slope([1.0, 2.0], [0.0, 1.0]) is None
+    assert geometric([0.002, 0.001, 0.0005]) and not geometric([0.1, 0.2, 0.5])
+    assert not geometric([0.001, 0.002]) and not geometric([0.0, 1.0, 2.0])
     assert spans_decade([0.05, 0.5]) and not spans_decade([0.1, 0.9]) and not spans_decade([0, 5])
 
 
@@ -86,7 +88,8 @@ def test_lines_group_by_the_other_keys():
         {"status": "ok", "dt": 0.001, "m": "b", "y": 5.0},
         {"status": "error", "dt": 0.002, "m": "b", "y": 9.0},
     ]
-    assert lines("dt", ["dt", "m"], rows, "y") == {
+    rows = [{**r, "same": 1.0} for r in rows]  # a key with one value is not in the labels
+    assert lines("dt", ["dt", "m", "same"], rows, "y") == {
         "m=a": ([0.001, 0.002], [1.0, 2.0]),
         "m=b": ([0.001], [5.0]),
     }

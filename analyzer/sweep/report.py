@@ -2,16 +2,20 @@
 
 For each swept key whose values are numbers (at least two distinct), one PNG
 ``<key>.png`` with one panel per main metric (:data:`analyzer.sweep.derived.MAIN_METRICS`)
-against that key, one line per combination of the other keys. An axis is logarithmic when
-its positive values span a decade or more. ``SWEEP.md`` holds the table (swept keys, status
-and main metrics; every column is in ``sweep.csv``), the figures and, per line of the
-largest in-window jump, its log-log slope (least squares of log jump on log key): on a
-``dt`` sweep it is ≈ 1 for a continuous transition (the jump per step shrinks with the
-period) and ≈ 0 for an abrupt one.
+against that key, one line per combination of the other (varying) keys. An axis is
+logarithmic when its positive values span a decade or more; the x axis also when the swept
+values are a geometric progression (``dt`` halved twice), so a power law is a line.
+
+``SWEEP.md`` holds the table (swept keys, status, main metrics; every column is in
+``sweep.csv``), the figures and, per line of the largest in-window jump, its log-log
+slope (least squares of log jump on log key). On a ``dt`` sweep the slope is about 1 for
+a continuous transition (the jump per step shrinks with the period) and about 0 for an
+abrupt one.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -52,16 +56,26 @@ def spans_decade(values: Sequence[float]) -> bool:
     return len(pos) >= 2 and max(pos) / min(pos) >= 10.0 - 1e-9
 
 
+def geometric(values: Sequence[float]) -> bool:
+    """True for >= 3 distinct positive values in a constant ratio (a grid halved twice, ...)."""
+    xs = sorted({v for v in values if v is not None})
+    if len(xs) < 3 or xs[0] <= 0:
+        return False
+    ratios = [b / a for a, b in itertools.pairwise(xs)]
+    return all(abs(r / ratios[0] - 1.0) < 1e-6 for r in ratios)
+
+
 def lines(
     key: str, keys: Sequence[str], rows: Sequence[Mapping[str, Any]], metric: str
 ) -> dict[str, tuple[list[float], list[float]]]:
     """Label of the other keys' values -> (x, y) sorted by x, ok rows with a number only."""
     out: dict[str, tuple[list[float], list[float]]] = {}
+    varying = [k for k in keys if k != key and len({repr(r.get(k)) for r in rows}) > 1]
     for r in rows:
         y = _number(r.get(metric))
         if r.get("status") != "ok" or y is None:
             continue
-        label = describe({k: r.get(k) for k in keys if k != key}) or "all"
+        label = describe({k: r.get(k) for k in varying}) or "all"
         xs, ys = out.setdefault(label, ([], []))
         xs.append(float(r[key]))
         ys.append(y)
@@ -102,7 +116,7 @@ def key_figure(
             ax.plot(xs, ys, marker="o", ms=4, label=name)
         ax.set_xlabel(key)
         ax.set_ylabel(label, fontsize=8)
-        if spans_decade(xs_all):
+        if spans_decade(xs_all) or geometric(xs_all):
             ax.set_xscale("log")
         if spans_decade([y for _, ys in data.values() for y in ys]):
             ax.set_yscale("log")
