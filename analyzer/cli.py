@@ -51,7 +51,11 @@ def _parser() -> argparse.ArgumentParser:
         description="Run every combination of a grid of case values. Exit 0: every row ok; "
         "1: some row is an error; 2: a bad sweep (nothing is run).",
     )
-    sw.add_argument("case_or_sweep", help="a case (name or path) or a sweep file (sweeps/)")
+    sw.add_argument(
+        "case_or_sweep",
+        metavar="CASE_OR_SWEEP_FILE",
+        help="a case (name or path) or a sweep file (sweeps/)",
+    )
     sw.add_argument(
         "--set",
         dest="sets",
@@ -61,9 +65,13 @@ def _parser() -> argparse.ArgumentParser:
         help="swept dotted key (dt, tasks.<task>.gain, schedule.1.duration, ...) and its "
         "values (TOML literals, bare words are strings); adds to or overrides the file's grid",
     )
-    sw.add_argument("--out", type=Path, default=DEFAULT_SWEEP_OUT, help="output root")
+    sw.add_argument(
+        "--out", type=Path, default=DEFAULT_SWEEP_OUT, metavar="DIR", help="output root"
+    )
     engine = sw.add_mutually_exclusive_group()
-    engine.add_argument("--jobs", type=int, default=None, help="pool workers (default: cores)")
+    engine.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="pool workers (default: cores)"
+    )
     engine.add_argument(
         "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT"
     )
