@@ -1,4 +1,4 @@
-"""Command line: ``analyzer run | reproduce | report | recover | list | tasks | codegen``.
+"""Command line: ``analyzer run | reproduce | report | recover | list | tasks | codegen | sweep``.
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 DEFAULT_OUT = Path("results")
 LIST_HEADER = ("name", "level", "controller", "transition", "steps", "description")
 """Columns of ``analyzer list``."""
+DEFAULT_SWEEP_OUT = DEFAULT_OUT / "sweeps"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,6 +64,40 @@ def _parser() -> argparse.ArgumentParser:
     rec.add_argument("target", type=Path, help="the indexed MCAP file to write")
 
     sub.add_parser("list", help="list the shipped cases")
+
+    sw = sub.add_parser(
+        "sweep",
+        help="run a case over a grid of values (process pool or Dask cluster)",
+        description="Run every combination of a grid of case values. Exit 0: every row ok; "
+        "1: some row is an error; 2: a bad sweep (nothing is run).",
+    )
+    sw.add_argument(
+        "case_or_sweep",
+        metavar="CASE_OR_SWEEP_FILE",
+        help="a case (name or path) or a sweep file (sweeps/)",
+    )
+    sw.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="swept dotted key (dt, tasks.<task>.gain, schedule.1.duration, ...) and its "
+        "values (TOML literals, bare words are strings); adds to or overrides the file's grid",
+    )
+    sw.add_argument(
+        "--out", type=Path, default=DEFAULT_SWEEP_OUT, metavar="DIR", help="output root"
+    )
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="pool workers (default: cores)"
+    )
+    engine.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT"
+    )
+    sw.add_argument("--resume", action="store_true", help="run only missing or failed rows")
+    sw.add_argument("--no-logs", action="store_true", help="keep metrics.json, not run.mcap")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
 
     tasks = sub.add_parser(
         "tasks", help="task reference: every task type with its keys, defaults, units, levels"
@@ -150,6 +185,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _cmd_report(args.mcaps, as_json=args.json)
     if args.command == "recover":
         return _cmd_recover(args.source, args.target)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
     if args.command == "codegen":
         from analyzer.export import codegen_main
 
@@ -194,6 +231,40 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         )
         print(format_metrics_summary(dict(res.metrics or {})))
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from analyzer.errors import CaseError
+    from analyzer.sweep import load_spec, parse_set, run_sweep
+
+    if args.jobs is not None and args.jobs < 1:
+        raise CaseError(None, "--jobs", "a number of workers >= 1", args.jobs)
+    spec = load_spec(args.case_or_sweep, [parse_set(s) for s in args.sets])
+    result = run_sweep(
+        spec,
+        args.out,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        logs=not args.no_logs,
+        progress=not args.quiet,
+    )
+    if result.interrupted:
+        print(
+            f"analyzer: interrupted: {len(result.rows)} finished rows in "
+            f"{result.sweep_dir / 'sweep.csv'} (--resume runs the rest)",
+            file=sys.stderr,
+        )
+        return result.exit_code
+    if not args.quiet:
+        errors = [r for r in result.rows if r.get("status") != "ok"]
+        print(
+            f"{spec.name}: {result.ran} runs in {result.wall_time_s:.1f} s"
+            f" ({result.kept} kept), {len(errors)} errors -> {result.sweep_dir}"
+        )
+        for r in errors:
+            print(f"  {r['run']}: {r['error']}")
+    return result.exit_code
 
 
 def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
