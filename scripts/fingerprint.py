@@ -34,7 +34,7 @@ def main() -> int:
             from analyzer.reproduce import reproduce
 
             runs = Path(tmp)
-            reproduce(runs, figures=False, progress=False)
+            reproduce(runs, figures=False, progress=False, refine=False)
         prints = {}
         for name in names:
             metrics = json.loads((runs / name / "metrics.json").read_text())

@@ -39,7 +39,7 @@ def reproduced(tmp_path_factory) -> Path:
     from analyzer.reproduce import reproduce
 
     out = tmp_path_factory.mktemp("fingerprints")
-    reproduce(out, figures=False, progress=False)
+    reproduce(out, figures=False, progress=False, refine=False)
     return out
 
 
