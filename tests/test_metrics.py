@@ -303,3 +303,14 @@ def test_schedule_events_carry_stacks_and_qp_counts_in_progress():
         "schedule_events"
     ]
     assert (abrupt["qp_count_min"], abrupt["qp_count_max"]) == (3, 3)  # the step at t alone
+
+
+def test_first_calls_are_kept_out_of_the_timing_statistics():
+    from analyzer.metrics.timing import timing_metrics
+
+    times = np.array([0.015, 1e-4, 2e-4, 0.012, 1e-4])
+    first = np.array([True, False, False, True, False])
+    stats = timing_metrics(times, np.zeros(5, int), first)
+    assert stats["max_s"] == pytest.approx(2e-4) and stats["median_s"] == pytest.approx(1e-4)
+    assert stats["first_calls"] == 2 and stats["first_call_max_s"] == pytest.approx(0.015)
+    assert timing_metrics(times, np.zeros(5, int))["max_s"] == pytest.approx(0.015)

@@ -220,3 +220,14 @@ def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
     assert all(m["found"] for m in solver[:3])
     assert all(not m["found"] and "non-finite rows of task 'ee'" in m["status"] for m in solver[3:])
     assert res.failed_steps == len(solver) - 3
+
+
+def test_steps_that_build_a_plan_are_flagged_as_first_calls(tmp_path):
+    import analyzer
+
+    case = short_case("planar_insertion_hqp")
+    run = analyzer.run(case)
+    first = np.flatnonzero(run.data.first_call)
+    assert first[0] == 0 and 1 < first.size <= 4  # k = 0 and the transition's plans
+    assert all(run.t[k] >= case.schedule[1].t - 1e-9 for k in first[1:])
+    assert run.metrics["timing"]["first_calls"] == first.size

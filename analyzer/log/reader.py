@@ -90,6 +90,8 @@ class RunData:
             else the case's ``level``; ``""`` when unknown).
         complete: False when the file had no valid index (read by a best-effort scan).
         attachments: names of the attachments (the URDF).
+        first_call: (K,) bool, True where the controller built a plan (its one-off
+            initialisation call; kept out of the timing statistics); None: not logged.
         joint_names: names of the nq joints in the order of q (the ``joint_names`` key of
             the ``analyzer.case`` metadata), empty when the log does not record them.
     """
@@ -112,6 +114,7 @@ class RunData:
     complete: bool = True
     attachments: tuple[str, ...] = field(default_factory=tuple)
     joint_names: tuple[str, ...] = ()
+    first_call: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -282,6 +285,7 @@ def read_run(path: Path) -> RunData:
         step_time_s=_scalars(s["step_time_s"] for s in solver),
         qp_count=np.array([int(s["qp_count"]) for s in solver], dtype=int),
         found=np.array([bool(s["found"]) for s in solver], dtype=bool),
+        first_call=np.array([bool(s.get("first_call", False)) for s in solver], dtype=bool),
         status=[str(s["status"]) for s in solver],
         tasks=_task_series([m["tasks"] for m in tasks]),
         stacks=[as_stack(m["stack"]) for m in tasks],

@@ -414,6 +414,10 @@ def solver_schema() -> Schema:
                 "qp_count": {"type": "integer", "minimum": 0, "description": "QPs solved"},
                 "status": _str("Solver status"),
                 "found": _bool("False when the step failed"),
+                "first_call": _bool(
+                    "True when the controller built a plan at this step (one-off "
+                    "initialisation, kept out of the timing statistics)"
+                ),
             },
         )
     )

@@ -366,6 +366,7 @@ class RunLogger:
         qp_count: int,
         status: str,
         found: bool,
+        first_call: bool = False,
     ) -> bool:
         """Log one control step (state, tasks, solver, and /tf when due).
 
@@ -380,6 +381,7 @@ class RunLogger:
             qp_count: QPs solved in the step.
             status: solver status.
             found: False when the step failed.
+            first_call: True when the controller built a plan in this step.
 
         Returns:
             False when a non-finite number had to be written as null (see
@@ -405,6 +407,7 @@ class RunLogger:
             int(qp_count),
             str(status),
             bool(found),
+            bool(first_call),
         )
         bad: list[str] = []
         for key, msg in messages:
@@ -451,6 +454,7 @@ class RunLogger:
                 int(record.qp_count[k]),
                 record.status[k],
                 bool(record.found[k]),
+                bool(record.first_call[k]),
             ):
                 self._log(key, dumps(msg, option=opt), ns)
             self._write_tf(ns, record.q[k])
@@ -500,6 +504,7 @@ def step_messages(
     qp_count: int,
     status: str,
     found: bool,
+    first_call: bool = False,
 ) -> tuple[tuple[str, dict[str, Any]], ...]:
     """The ``state``, ``tasks`` and ``solver`` messages of one step (schemas in
     :mod:`analyzer.log.schemas`); arrays may be numpy (encoded by orjson or :func:`encode`)."""
@@ -519,6 +524,7 @@ def step_messages(
                 "qp_count": qp_count,
                 "status": status,
                 "found": found,
+                "first_call": first_call,
             },
         ),
     )

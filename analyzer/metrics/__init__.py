@@ -39,7 +39,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
     windows = event_windows(run)
     events = schedule_events(run.case, run.path)
     in_event = schedule_in_progress(t, events)
-    timing = timing_metrics(run.step_time_s, run.qp_count)
+    timing = timing_metrics(run.step_time_s, run.qp_count, getattr(run, "first_call", None))
     timing["transition"] = transition_timing(t, run.step_time_s, windows)
     return {
         "name": run.name,

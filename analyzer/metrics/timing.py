@@ -12,16 +12,26 @@ from analyzer.metrics.continuity import EventWindow
 from analyzer.schedule import Event
 
 
-def timing_metrics(step_time_s: np.ndarray, qp_count: np.ndarray) -> dict[str, Any]:
-    """Statistics of the step times (s) over the steps with a finite time.
+def timing_metrics(
+    step_time_s: np.ndarray, qp_count: np.ndarray, first_call: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Statistics of the step times (s) over the steps with a finite time, first calls out.
 
-    Percentiles use numpy's default linear interpolation; ``std_s`` is the population
-    standard deviation (ddof = 0). Every entry is None when there is no step.
+    A first call (``first_call``: the controller built a plan in that step: CasADi
+    Functions, solver memory; 10-20 ms against a median of about 0.1 ms) is a one-off
+    cost, not a step of the running controller: it is left out of the statistics and
+    reported as ``first_calls`` and ``first_call_max_s``. Percentiles use numpy's default
+    linear interpolation; ``std_s`` is the population standard deviation (ddof = 0).
+    Every entry is None when there is no step.
 
     Returns:
-        ``median_s, p90_s, p99_s, max_s, mean_s, std_s`` (s) and ``qp_count_min/max``.
+        ``median_s, p90_s, p99_s, max_s, mean_s, std_s`` (s), ``qp_count_min/max``,
+        ``first_calls``, ``first_call_max_s``.
     """
-    x = finite(step_time_s)
+    times = np.asarray(step_time_s, dtype=float)
+    first = np.zeros(times.shape, bool) if first_call is None else np.asarray(first_call, bool)
+    x = finite(times[~first])
+    first_times = finite(times[first])
     qp = np.asarray(qp_count, dtype=int)
     stats: dict[str, Any] = dict.fromkeys(
         ("median_s", "p90_s", "p99_s", "max_s", "mean_s", "std_s")
@@ -36,6 +46,8 @@ def timing_metrics(step_time_s: np.ndarray, qp_count: np.ndarray) -> dict[str, A
             mean_s=json_float(x.mean()),
             std_s=json_float(x.std()),
         )
+    stats["first_calls"] = int(first.sum())
+    stats["first_call_max_s"] = json_float(first_times.max()) if first_times.size else None
     stats["qp_count_min"] = int(qp.min()) if qp.size else None
     stats["qp_count_max"] = int(qp.max()) if qp.size else None
     return stats

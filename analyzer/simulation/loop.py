@@ -271,6 +271,12 @@ def _non_finite_task(rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray) -> 
     return ""
 
 
+def plans_built(controller: Any) -> int:
+    """How many plans (QP cascades, step Functions) ``controller`` has built so far (0 for
+    controllers that build none): a step that builds one is a first call."""
+    return int(getattr(controller, "plans_built", 0))
+
+
 def logged_tasks(setup: Setup) -> list[tuple[str, int]]:
     """(name, dimension) of every logged task: each task, and after a split task ``n``
     its sub-tasks ``n.ns`` and ``n.s`` (value: the manipulability, dimension 1)."""
@@ -475,6 +481,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     bias=None if h is None else h.copy(),
                 )
                 bad = _non_finite_task(rows, q, dq)
+                built = plans_built(runner or ctrl)
                 t0 = time.perf_counter_ns()
                 if bad:  # never hand NaN to a solver: the step fails, the fallback applies
                     res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
@@ -498,7 +505,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 finite = record.step_finite(k)
                 if ok and not finite:  # flag it in the log too, not only here
                     ok, status = False, "non-finite task value (logged as null)"
-                record.store_solver(k, step_time, int(res.qp_count), status, ok)
+                first = k == 0 or plans_built(runner or ctrl) > built
+                record.store_solver(k, step_time, int(res.qp_count), status, ok, first)
                 if not ok or not finite:
                     failed += 1
                     why = status if not ok else "non-finite value in the log (replaced by null)"

@@ -79,6 +79,7 @@ class RunRecord:
         self.step_time_s = np.full(capacity, np.nan)
         self.qp_count = np.zeros(capacity, dtype=int)
         self.found = np.zeros(capacity, dtype=bool)
+        self.first_call = np.zeros(capacity, dtype=bool)
         self.status: list[str] = [""] * capacity
         self.stacks: list[Stack] = [()] * capacity
         self.stack_lists: list[list[list[str]]] = [[]] * capacity
@@ -135,8 +136,12 @@ class RunRecord:
             lists = self._stack_lists[stack] = [list(level) for level in stack]
         self.stack_lists[k] = lists
 
-    def store_solver(self, k: int, step_time_s: float, qp_count: int, status: str, found: bool):
-        """Row k of the solver columns; the step counts as stored from here on."""
+    def store_solver(
+        self, k: int, step_time_s: float, qp_count: int, status: str, found: bool, first: bool
+    ) -> None:
+        """Row k of the solver columns (``first``: a plan was built in the step); the step
+        counts as stored from here on."""
+        self.first_call[k] = first
         self.step_time_s[k] = step_time_s
         self.qp_count[k] = qp_count
         self.status[k] = status
@@ -203,6 +208,7 @@ class RunRecord:
             step_time_s=self.step_time_s[:k],
             qp_count=self.qp_count[:k],
             found=self.found[:k],
+            first_call=self.first_call[:k],
             status=self.status[:k],
             tasks={n: c.series(k) for n, c in self.tasks.items()},
             stacks=self.stacks[:k],

@@ -341,6 +341,11 @@ class StepRunner:
         mode = getattr(setup.controller, "mode", None)
         return setup.case.controller == "hqp" and mode == "step" and not setup.split
 
+    @property
+    def plans_built(self) -> int:
+        """Step Functions built so far (one per plan met)."""
+        return len(self._steps)
+
     def __enter__(self) -> StepRunner:
         return self
 

@@ -269,6 +269,11 @@ class HQPController:
             raise ValueError("step input: the torque level needs mass_matrix and bias")
         return np.asarray(inp.mass_matrix, float), np.asarray(inp.bias, float)
 
+    @property
+    def plans_built(self) -> int:
+        """Plans (compiled cascades, or the error of an unsupported one) built so far."""
+        return len(self._plans)
+
     def plan(self, inp: StepInput) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
         """The compiled plan this step solves and its weights (in ``plan.weights`` order):
         β clipped to [0, 1] and the activation h of every partial state-driven task.
