@@ -28,3 +28,4 @@ def test_run_under_a_tiny_file_size_limit_is_one_line_exit_2(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
     assert lines[0].startswith("analyzer: error: cannot write") and "File too large" in lines[0]
+    assert "run.mcap" in lines[0]  # the file that was being written

@@ -37,6 +37,7 @@ Decisions:
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib.metadata
 import json
 import math
@@ -203,6 +204,25 @@ def _sigint_deferred() -> Iterator[None]:
                 raise KeyboardInterrupt
 
 
+def _write_failure_errno(path: Path) -> int:
+    """The likely errno of a failed write to ``path`` (the SDK reports none): EFBIG when
+    the file reached the process's file-size limit, ENOSPC when its file system is full,
+    else EIO."""
+    import resource
+
+    try:
+        soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+        size = path.stat().st_size if path.exists() else 0
+        if soft != resource.RLIM_INFINITY and size >= soft - 64 * 1024:
+            return errno.EFBIG
+        fs = os.statvfs(path.parent)
+        if fs.f_bavail == 0:
+            return errno.ENOSPC
+    except OSError:
+        pass
+    return errno.EIO
+
+
 class RunLogger:
     """Writes one run to ``run.mcap`` through the Foxglove SDK; use as a context manager.
 
@@ -288,28 +308,41 @@ class RunLogger:
         options = fg.mcap.MCAPWriteOptions(
             compression=fg.mcap.MCAPCompression.Zstd, chunk_size=self._chunk_size, profile=""
         )
-        try:
+        with self._io("the file header"):
             self._writer = fg.open_mcap(
                 str(self.path), allow_overwrite=True, context=context, writer_options=options
             )
-        except Exception as exc:  # the SDK raises its own error types for I/O failures
-            raise OSError(f"cannot write {self.path}: {exc}") from None
-        w = self._writer
-        w.write_metadata(CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()})
-        env = environment_info() if self._environment is None else self._environment
-        w.write_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
-        if urdf is not None:
-            w.attach(
-                log_time=0,
-                create_time=0,
-                name=self._urdf_path.name,
-                media_type="application/xml",
-                data=urdf,
+            w = self._writer
+            w.write_metadata(
+                CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()}
             )
-        scene, _ = encode(foxglove.scene_update_msg(self._entities), "scene")
-        self._channels["scene"].log(scene, log_time=0)
+            env = environment_info() if self._environment is None else self._environment
+            w.write_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
+            if urdf is not None:
+                w.attach(
+                    log_time=0,
+                    create_time=0,
+                    name=self._urdf_path.name,
+                    media_type="application/xml",
+                    data=urdf,
+                )
+            scene, _ = encode(foxglove.scene_update_msg(self._entities), "scene")
+            self._channels["scene"].log(scene, log_time=0)
         self.log_time_s += time.perf_counter() - t0
         return self
+
+    @contextlib.contextmanager
+    def _io(self, what: str) -> Iterator[None]:
+        """SDK write errors (``RuntimeError("FoxgloveError: ...")``) as an ``OSError`` that
+        names the file and what was being written."""
+        try:
+            yield
+        except RuntimeError as exc:
+            if "FoxgloveError" not in str(exc):
+                raise
+            code = _write_failure_errno(self.path)
+            reason = os.strerror(code) if code != errno.EIO else str(exc)
+            raise OSError(code, f"{reason} (writing {what})", str(self.path)) from None
 
     def _read_urdf(self) -> bytes | None:
         if self._urdf_path is None:
@@ -332,7 +365,7 @@ class RunLogger:
             self._closed = True
             return
         self._closed = True
-        with _sigint_deferred():
+        with _sigint_deferred(), self._io("the summary and index"):
             for channel in self._channels.values():
                 channel.close()
             self._writer.close()
@@ -350,7 +383,8 @@ class RunLogger:
         return True
 
     def _log(self, key: str, data: bytes, ns: int) -> None:
-        self._channels[key].log(data, log_time=ns)
+        with self._io(f"a {TOPICS[key].topic} message"):
+            self._channels[key].log(data, log_time=ns)
 
     def step(
         self,

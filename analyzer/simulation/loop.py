@@ -261,10 +261,20 @@ def _fmt(stack: Stack) -> str:
     )
 
 
-def _non_finite_task(rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray) -> str:
-    """Why the step's inputs are unusable (NaN state, NaN/inf Jacobian, NaN bound), or ''."""
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+def _non_finite_task(
+    rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray, A, lo, up, split: bool
+) -> str:
+    """Why the step's inputs are unusable (NaN state, NaN/inf Jacobian, NaN bound), or ''.
+
+    The stacked rows of every task (``A``, ``lo``, ``up``) are checked at once; the tasks
+    are looked at one by one only to name a culprit, or when a singular ``split`` gives
+    some of them rows of their own.
+    """
+    if not (np.isfinite(q).all() and np.isfinite(dq).all()):
         return "non-finite state (q or dq)"
+    finite = np.isfinite(A).all() and not np.isnan(lo).any() and not np.isnan(up).any()
+    if finite and not split:
+        return ""
     for name, r in rows.items():
         if not np.all(np.isfinite(r.A)) or np.isnan(r.lower).any() or np.isnan(r.upper).any():
             return f"non-finite rows of task {name!r}"
@@ -480,7 +490,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     mass_matrix=None if M is None else M.copy(),
                     bias=None if h is None else h.copy(),
                 )
-                bad = _non_finite_task(rows, q, dq)
+                bad = _non_finite_task(rows, q, dq, A, lo, up, bool(setup.split))
                 built = plans_built(runner or ctrl)
                 t0 = time.perf_counter_ns()
                 if bad:  # never hand NaN to a solver: the step fails, the fallback applies
