@@ -12,7 +12,6 @@ import dataclasses
 import json
 import multiprocessing
 import os
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -93,15 +92,14 @@ def reproduce(
         prepare(case, codegen=codegen)  # fail before writing anything; warms the C cache
     out_root = Path(out_root)
     out_root.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="refined-", dir=out_root) as tmp:
-        jobs_list = [(c, str(out_root), figures, False) for c in loaded]
-        jobs_list += [(c, tmp, False, True) for c in refined]
-        jobs_list.sort(key=lambda j: -j[0].steps)  # longest first
-        args = [(c, root, codegen, fig, ref) for c, root, fig, ref in jobs_list]
-        n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(args)))
-        t0 = time.perf_counter()
-        done = _run_all(args, n_jobs, progress)
-        wall = time.perf_counter() - t0
+    jobs_list = [(c, str(out_root), figures, False) for c in loaded]
+    jobs_list += [(c, "", False, True) for c in refined]  # in memory: no folder
+    jobs_list.sort(key=lambda j: -j[0].steps)  # longest first
+    args = [(c, root, codegen, fig, ref) for c, root, fig, ref in jobs_list]
+    n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(args)))
+    t0 = time.perf_counter()
+    done = _run_all(args, n_jobs, progress)
+    wall = time.perf_counter() - t0
     names = [c.name for c in loaded]
     if refine:
         for case in loaded:
@@ -175,12 +173,15 @@ def _run_one(
     progress: bool = False,
 ) -> dict[str, Any]:
     """Run one case (in a worker process): a summary line, the step count, and the
-    logged step times (s) and command read back from its MCAP log."""
-    from analyzer.log import read_run
+    recorded times (s) and command. A refined run (at dt/2) runs in memory: only its
+    command enters the report."""
     from analyzer.simulation import run_case  # the one place reproduce runs a case
 
-    res = run_case(case, Path(out_root), codegen=codegen, progress=progress, figures=figures)
-    run = read_run(res.mcap)
+    out = None if refined else Path(out_root)
+    res = run_case(
+        case, out, codegen=codegen, progress=progress, figures=figures and out is not None
+    )
+    run = res.run
     label = f"{res.name} (dt/2)" if refined else res.name
     line = (
         f"{label:<40} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
@@ -217,7 +218,7 @@ def add_refinement(
         ),
     }
     metrics["paper_claims"] = remeasure_claims(metrics.get("paper_claims", []), metrics)
-    metrics_file.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(metrics_file, json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     return metrics
 
 
