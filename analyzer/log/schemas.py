@@ -403,7 +403,7 @@ def tasks_schema() -> Schema:
 
 def solver_schema() -> Schema:
     """``analyzer.SolverStats``: timing and status of one controller step."""
-    return _required(
+    schema = _required(
         _obj(
             "analyzer.SolverStats",
             "Timing and status of one controller step",
@@ -421,6 +421,9 @@ def solver_schema() -> Schema:
             },
         )
     )
+    # optional: logs written before it existed have no first_call
+    schema["required"] = [k for k in schema["required"] if k != "first_call"]
+    return schema
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ per step), plus two references per step (status text, stack).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -24,31 +24,9 @@ from analyzer.log.reader import LoggedEvent, RunData, TaskSeries
 from analyzer.stack import Stack
 
 
-@dataclass(frozen=True)
-class TaskColumns:
-    """The arrays of one task (row k = step k): views into the record's shared arrays."""
-
-    level: np.ndarray
-    activation: np.ndarray
-    value: np.ndarray
-    target: np.ndarray
-    error: np.ndarray
-    error_norm: np.ndarray
-    residual: np.ndarray
-    truncated_residual: np.ndarray
-
-    def series(self, k: int) -> TaskSeries:
-        """The first ``k`` rows as a :class:`TaskSeries` (views, no copy)."""
-        return TaskSeries(
-            self.level[:k],
-            self.activation[:k],
-            self.value[:k],
-            self.target[:k],
-            self.error[:k],
-            self.error_norm[:k],
-            self.residual[:k],
-            self.truncated_residual[:k],
-        )
+def _first_rows(series: TaskSeries, k: int) -> TaskSeries:
+    """The first ``k`` rows of every array of ``series`` (views, no copy)."""
+    return TaskSeries(*(getattr(series, f.name)[:k] for f in fields(TaskSeries)))
 
 
 class RunRecord:
@@ -99,7 +77,7 @@ class RunRecord:
         self.residuals = np.full((capacity, n), np.nan)
         self.truncated = np.full((capacity, n), np.nan)
         self.tasks = {
-            name: TaskColumns(
+            name: TaskSeries(
                 self.levels[:, i],
                 self.activations[:, i],
                 self.values[:, d],
@@ -210,7 +188,7 @@ class RunRecord:
             found=self.found[:k],
             first_call=self.first_call[:k],
             status=self.status[:k],
-            tasks={n: c.series(k) for n, c in self.tasks.items()},
+            tasks={n: _first_rows(c, k) for n, c in self.tasks.items()},
             stacks=self.stacks[:k],
             events=sorted(self.events, key=lambda e: e.t),
             case=dict(case),
