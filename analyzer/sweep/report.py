@@ -176,8 +176,8 @@ def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, A
             for name, (xs, ys) in lines(key, keys, rows, SLOPE_METRIC).items()
         }
         text += [
-            f"Log-log slope of `{SLOPE_METRIC}` against `{key}` (1: the jump shrinks like "
-            f"`{key}`, 0: it does not depend on it):",
+            f"Log-log slope s of `{SLOPE_METRIC}` against `{key}` (jump ∝ `{key}`^s: "
+            "s = 1 on a dt sweep for a continuous transition, 0 for an abrupt one):",
             "",
             "| line | slope |",
             "|---|---|",
