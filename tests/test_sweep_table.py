@@ -94,3 +94,13 @@ def test_lines_group_by_the_other_keys():
         "m=b": ([0.001], [5.0]),
     }
     assert numeric_keys(["dt", "m"], rows) == ["dt"]
+
+
+def test_zipped_partners_label_no_line():
+    rows = [
+        {"status": "ok", "a": 1.0, "b": 1.0, "m": "x", "y": 1.0},
+        {"status": "ok", "a": 2.0, "b": 2.0, "m": "x", "y": 2.0},
+    ]
+    assert lines("a", ["a", "b", "m"], rows, "y", partners=("a", "b")) == {
+        "all": ([1.0, 2.0], [1.0, 2.0])
+    }

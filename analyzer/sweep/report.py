@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 from analyzer.report.figures import DPI, _save
 from analyzer.report.tables import _fmt
 from analyzer.sweep.derived import MAIN_METRICS
-from analyzer.sweep.spec import SweepSpec, describe
+from analyzer.sweep.spec import SweepSpec, describe, split_key
 
 SLOPE_METRIC = "sweep.window_max_jump"
 
@@ -66,11 +66,19 @@ def geometric(values: Sequence[float]) -> bool:
 
 
 def lines(
-    key: str, keys: Sequence[str], rows: Sequence[Mapping[str, Any]], metric: str
+    key: str,
+    keys: Sequence[str],
+    rows: Sequence[Mapping[str, Any]],
+    metric: str,
+    partners: Sequence[str] = (),
 ) -> dict[str, tuple[list[float], list[float]]]:
-    """Label of the other keys' values -> (x, y) sorted by x, ok rows with a number only."""
+    """Label of the other keys' values -> (x, y) sorted by x, ok rows with a number only.
+
+    ``partners``: keys zipped with ``key`` (they vary with it, so they label no line).
+    """
     out: dict[str, tuple[list[float], list[float]]] = {}
-    varying = [k for k in keys if k != key and len({repr(r.get(k)) for r in rows}) > 1]
+    others = [k for k in keys if k != key and k not in partners]
+    varying = [k for k in others if len({repr(r.get(k)) for r in rows}) > 1]
     for r in rows:
         y = _number(r.get(metric))
         if r.get("status") != "ok" or y is None:
@@ -100,7 +108,12 @@ def file_stem(key: str) -> str:
 
 
 def key_figure(
-    key: str, keys: Sequence[str], rows: Sequence[Mapping[str, Any]], path: Path, title: str
+    key: str,
+    keys: Sequence[str],
+    rows: Sequence[Mapping[str, Any]],
+    path: Path,
+    title: str,
+    partners: Sequence[str] = (),
 ) -> Path:
     """The main metrics against ``key`` (one panel each), one line per other combination."""
     n = len(MAIN_METRICS)
@@ -111,7 +124,7 @@ def key_figure(
     for i, (metric, label) in enumerate(MAIN_METRICS):
         ax = fig.add_subplot(math.ceil(n / 2), 2, i + 1)
         ax.grid(True, alpha=0.3, which="both")
-        data = lines(key, keys, rows, metric)
+        data = lines(key, keys, rows, metric, partners)
         for name, (xs, ys) in data.items():
             ax.plot(xs, ys, marker="o", ms=4, label=name)
         ax.set_xlabel(key)
@@ -167,13 +180,19 @@ def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, A
         "",
         *_table(keys, rows),
     ]
+    groups = [split_key(gk) for gk in spec.grid]
+    plotted: set[str] = set()
     for key in numeric_keys(keys, rows):
-        path = key_figure(key, keys, rows, sweep_dir / f"{file_stem(key)}.png", spec.name)
+        partners = next(g for g in groups if key in g)
+        if plotted & set(partners):
+            continue  # one figure per zipped group: its keys vary together
+        plotted.add(key)
+        path = key_figure(key, keys, rows, sweep_dir / f"{file_stem(key)}.png", spec.name, partners)
         written.append(path)
         text += ["", f"## Against `{key}`", "", f"![{key}]({path.name})", ""]
         slopes = {
             name: loglog_slope(xs, ys)
-            for name, (xs, ys) in lines(key, keys, rows, SLOPE_METRIC).items()
+            for name, (xs, ys) in lines(key, keys, rows, SLOPE_METRIC, partners).items()
         }
         text += [
             f"Log-log slope s of `{SLOPE_METRIC}` against `{key}` (jump ∝ `{key}`^s: "
