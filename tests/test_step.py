@@ -1,4 +1,4 @@
-"""Tests of analyzer.step and the step export of analyzer.codegen.
+"""Tests of analyzer.simulation.step and the step export of analyzer.export.
 
 References: the run loop itself (the inputs it hands to the controller), the HQP
 controller's per-QP Python reference path (``mode = "reference"``: one conic call per level
