@@ -43,14 +43,13 @@ def _is_timing(key: str) -> bool:
 
 
 def _comparable_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """Flattened metrics without time measurements (claims that quote a timing included)."""
-    claims = [
-        c
-        for c in metrics.get("paper_claims", [])
-        if not _is_timing(str(c.get("args", {}).get("path", "")))
-        and c.get("unit") not in ("s", "ms")
-    ]
-    flat = flatten({**metrics, "paper_claims": claims})
+    """Flattened metrics without time measurements and without ``paper_claims``.
+
+    Claims are interpretations declared in the case files (their wording, quantities and
+    criteria change with the report); what they measure are functions of the recorded
+    arrays, which the fingerprint samples, and of the other metrics, which it compares.
+    """
+    flat = flatten({k: v for k, v in metrics.items() if k != "paper_claims"})
     return {k: v for k, v in flat.items() if not _is_timing(k)}
 
 

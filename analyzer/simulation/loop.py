@@ -316,7 +316,16 @@ class _TaskBook:
         if any(lay.rows.stop <= lay.rows.start for lay in self.layouts):
             raise AnalyzerError("every task must have at least one row")
         self.dim_starts = np.array([lay.dims.start for lay in self.layouts], dtype=int)
-        self.n_dims = sum(lay.dims.stop - lay.dims.start for lay in self.layouts)
+        # record columns of the task Function's values: one slice, unless split sub-tasks
+        # sit between the tasks in the record (their values are not the Function's)
+        value_cols = np.concatenate(
+            [
+                np.arange(record.dims[index[lay.name]].start, record.dims[index[lay.name]].stop)
+                for lay in self.layouts
+            ]
+        )
+        contiguous = np.array_equal(value_cols, np.arange(value_cols.size))
+        self.value_cols = slice(0, value_cols.size) if contiguous else value_cols
         self.split = [
             (i, lay.name, index[f"{lay.name}.ns"], index[f"{lay.name}.s"])
             for i, lay in enumerate(self.layouts)
@@ -343,10 +352,10 @@ class _TaskBook:
 
     def store(self, k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err) -> None:
         rec, setup = self.record, self.setup
-        n_dims = self.n_dims
-        rec.values[k, :n_dims] = val
-        rec.targets[k, :n_dims] = tgt
-        rec.errors[k, :n_dims] = err
+        cols_v = self.value_cols
+        rec.values[k, cols_v] = val
+        rec.targets[k, cols_v] = tgt
+        rec.errors[k, cols_v] = err
         cols = self.columns
         rec.error_norms[k, cols] = np.sqrt(np.add.reduceat(err * err, self.dim_starts))
         viol = self._box(A @ u, lo, up)
