@@ -182,7 +182,7 @@ def legends_of(run, out: Path, monkeypatch) -> dict[str, list[str]]:
     from analyzer.report import figures
 
     seen: dict[str, list[str]] = {}
-    save = figures._save
+    save = figures.save_figure
 
     def spy(fig, path):
         texts = []
@@ -192,7 +192,7 @@ def legends_of(run, out: Path, monkeypatch) -> dict[str, list[str]]:
         seen[Path(path).name] = texts
         return save(fig, path)
 
-    monkeypatch.setattr(figures, "_save", spy)
+    monkeypatch.setattr(figures, "save_figure", spy)
     figures.write_figures(run, out)
     return seen
 

@@ -46,7 +46,7 @@ def timing_metrics(
             mean_s=json_float(x.mean()),
             std_s=json_float(x.std()),
         )
-    stats["first_calls"] = int(first.sum())
+    stats["first_calls"] = int(first.sum()) if times.size else None
     stats["first_call_max_s"] = json_float(first_times.max()) if first_times.size else None
     stats["qp_count_min"] = int(qp.min()) if qp.size else None
     stats["qp_count_max"] = int(qp.max()) if qp.size else None

@@ -49,7 +49,7 @@ def _figure(title: str, size: tuple[float, float] = FIGSIZE) -> tuple[Figure, Ax
     return fig, ax
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     fig.savefig(path, format="png")
     return path
 
@@ -130,7 +130,7 @@ def _time_plot(
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     _legend(ax, len(curves) + 2 * bool(windows) + n_fail)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _wants_log(curves: list[tuple[str, np.ndarray]]) -> bool:
@@ -215,7 +215,7 @@ def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
     handles, labels = ax.get_legend_handles_labels()
     qp_handles, qp_labels = qp_ax.get_legend_handles_labels()
     qp_ax.legend(handles + qp_handles, labels + qp_labels, loc="upper right", fontsize="small")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def planar_tasks(run: Any, planar_frames: Mapping[str, str] | None) -> dict[str, str]:
@@ -253,7 +253,7 @@ def _planar(run: Any, windows: list[EventWindow], tasks: Mapping[str, str], path
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     _legend(ax, 2 * len(tasks))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_figures(

@@ -46,7 +46,7 @@ def _get(m: Mapping[str, Any], *keys: str) -> Any:
     return m
 
 
-def _fmt(x: Any, spec: str = ".4g", scale: float | None = None) -> str:
+def format_number(x: Any, spec: str = ".4g", scale: float | None = None) -> str:
     if x is None:
         return MISSING
     if isinstance(x, bool | str):
@@ -93,14 +93,14 @@ def _events(m: Mapping[str, Any]) -> str:
 
 
 ROWS: list[tuple[str, Callable[[Mapping[str, Any]], str]]] = [
-    ("steps", lambda m: _fmt(_get(m, "steps"), "d")),
-    ("failed steps", lambda m: _fmt(_get(m, "failed_steps", "count"), "d")),
+    ("steps", lambda m: format_number(_get(m, "steps"), "d")),
+    ("failed steps", lambda m: format_number(_get(m, "failed_steps", "count"), "d")),
     ("events", _events),
     ("jump ratio", _ratio),
     ("max command jump", _max_jump),
     ("max priority violation", _violation),
-    ("median step time [µs]", lambda m: _fmt(_get(m, "timing", "median_s"), ".1f", 1e6)),
-    ("p99 step time [µs]", lambda m: _fmt(_get(m, "timing", "p99_s"), ".1f", 1e6)),
+    ("median step time [µs]", lambda m: format_number(_get(m, "timing", "median_s"), ".1f", 1e6)),
+    ("p99 step time [µs]", lambda m: format_number(_get(m, "timing", "p99_s"), ".1f", 1e6)),
     ("QPs per step", _qp_range),
 ]
 """(label, formatter of a metrics dict) of each row."""

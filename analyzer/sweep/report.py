@@ -26,8 +26,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from analyzer.report.figures import DPI, _save
-from analyzer.report.tables import _fmt
+from analyzer.report.figures import DPI, save_figure
+from analyzer.report.tables import format_number
 from analyzer.sweep.derived import MAIN_METRICS
 from analyzer.sweep.spec import SweepSpec, describe, split_key
 
@@ -137,7 +137,7 @@ def key_figure(
             ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
         if i == 0 and 1 < len(data) <= 12:
             ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -148,7 +148,7 @@ def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
         cells = [str(r.get("run"))]
         cells += [describe({k: r.get(k)}).split("=", 1)[1] for k in keys]
         cells.append(str(r.get("status")) if r.get("status") == "ok" else f"error: {r['error']}")
-        cells += [_fmt(r.get(m)) for m in [*metrics, "failed_steps.count"]]
+        cells += [format_number(r.get(m)) for m in [*metrics, "failed_steps.count"]]
         out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return out
 
@@ -200,7 +200,7 @@ def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, A
             "",
             "| line | slope |",
             "|---|---|",
-            *[f"| {name} | {_fmt(s, '.3f')} |" for name, s in slopes.items()],
+            *[f"| {name} | {format_number(s, '.3f')} |" for name, s in slopes.items()],
         ]
     md = sweep_dir / "SWEEP.md"
     md.write_text("\n".join(text) + "\n", encoding="utf-8")
