@@ -356,8 +356,19 @@ def judge_all(
     return out
 
 
-def failing(claim: Mapping[str, Any], verdict: Verdict) -> bool:
-    """True when a claim does not hold, or has a criterion but could not be measured."""
+REFINEMENT_QUANTITIES = ("continuity_order",)
+"""Quantities measured only with the runs at dt/2 (``analyzer reproduce`` without
+``--no-refine``)."""
+
+
+def failing(claim: Mapping[str, Any], verdict: Verdict, refined: bool = True) -> bool:
+    """True when a claim does not hold, or has a criterion but could not be measured.
+
+    Without the refinement runs (``refined`` False) a claim on a quantity of
+    :data:`REFINEMENT_QUANTITIES` is left unjudged, not failed: nothing measured it.
+    """
+    if not refined and claim.get("quantity") in REFINEMENT_QUANTITIES:
+        return False
     return verdict.holds is False or (
         bool(claim.get("criterion")) and claim.get("measured") is None
     )

@@ -119,7 +119,7 @@ def reproduce(
         "steps_per_s": total_steps / wall if wall > 0 else None,
     }
     report = write_report(Path(out_root), names, summary)
-    failures = claim_failures(load_metrics(out_root, names))
+    failures = claim_failures(load_metrics(out_root, names), refine)
     print(
         f"reproduce: {len(names)} cases{' (and at dt/2)' if refine else ''}, {total_steps} "
         f"steps in {wall:.1f} s ({n_jobs} processes) -> {report}; "
@@ -262,12 +262,13 @@ def verdicts(metrics: Mapping[str, Mapping[str, Any]]) -> dict[str, list[Verdict
     return judge_all({n: m.get("paper_claims", []) for n, m in metrics.items()})
 
 
-def claim_failures(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """``case: claim (criterion)`` of every claim that fails (:func:`analyzer.claims.failing`)."""
+def claim_failures(metrics: Mapping[str, Mapping[str, Any]], refined: bool = True) -> list[str]:
+    """``case: claim (criterion)`` of every claim that fails (:func:`analyzer.claims.failing`;
+    ``refined`` False: the runs at dt/2 were not made)."""
     out = []
     for name, vs in verdicts(metrics).items():
         for claim, v in zip(metrics[name].get("paper_claims", []), vs, strict=True):
-            if failing(claim, v):
+            if failing(claim, v, refined):
                 out.append(f"{name}: {claim['claim']} ({v.criterion}: {v.text})")
     return out
 

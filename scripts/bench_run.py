@@ -15,7 +15,8 @@ Rows (all measured in this one run, side by side):
 * **memory growth**: peak RSS of ``swap_three_tasks_hqp`` at 20 000 and 60 000 steps,
   the growth per step and the extrapolation to 1 200 000 steps (10 min at 2 kHz);
   ``--long`` also runs the 1 200 000-step case;
-* **reproduction**: wall time of ``analyzer reproduce`` (every case, figures included).
+* **reproduction**: wall time of ``analyzer reproduce --no-refine`` (every case at its own
+  dt, figures included: the work the recorded run before the rewrite did).
 
 The goals (issue 10) are checked in a table at the end.
 """
@@ -151,7 +152,7 @@ def _measured(args: list[str]) -> tuple[float, float, str]:
         [sys.executable, "-c", code, *ANALYZER, *args], capture_output=True, text=True, cwd=ROOT
     )
     wall, rss, rc = p.stdout.strip().splitlines()[-1].split()[1:]
-    if int(rc) != 0:
+    if int(rc) not in (0, 1):  # 1: `reproduce` judged a claim not holding (still timed)
         raise RuntimeError(f"analyzer {' '.join(args)} failed: {p.stderr[-2000:]}")
     return float(wall), int(rss) / 1024.0, p.stdout
 
@@ -223,7 +224,9 @@ def main() -> int:
             )
         reproduce_s = None
         if not args.quick:
-            wall, _, stdout = _measured(["reproduce", "--out", str(tmp / "rep"), "--quiet"])
+            wall, _, stdout = _measured(
+                ["reproduce", "--out", str(tmp / "rep"), "--quiet", "--no-refine"]
+            )
             m = re.search(r"in ([\d.]+) s", stdout)
             reproduce_s = float(m.group(1)) if m else wall
             lines += [

@@ -132,3 +132,17 @@ def test_every_shipped_claim_has_a_criterion():
         raw = tomllib.loads(path.read_text())
         for i, c in enumerate(raw.get("paper", {}).get("claims", [])):
             assert "criterion" in c, f"{path.name}: paper.claims[{i}] has no criterion"
+
+
+def test_claims_that_need_the_refinement_are_not_failed_without_it():
+    from analyzer.claims import Verdict, failing
+
+    claim = {
+        "quantity": "continuity_order",
+        "criterion": {"op": ">=", "value": 0.8},
+        "measured": None,
+    }
+    unjudged = Verdict("continuity order ≥ 0.8", None, "no run at dt/2")
+    assert failing(claim, unjudged) and not failing(claim, unjudged, refined=False)
+    other = {**claim, "quantity": "metric"}
+    assert failing(other, unjudged, refined=False)
