@@ -143,3 +143,10 @@ def test_reproduce_exit_status_judges_the_claims(tmp_path, order_criterion, rc):
     assert ("**does not hold**" in report) == (rc == 1)
     assert ("claim does not hold: tiny_idv: continuity of the command" in res.stderr) == (rc == 1)
     assert not list(out.glob("refined-*")), "the runs at dt/2 leave no folder behind"
+
+
+def test_stdout_carries_no_qpoases_banner(tmp_path):
+    res = analyzer("run", "joint_limit_hqp", "--quiet", "--no-figures", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "qpOASES" not in res.stdout and "qpOASES" not in res.stderr
+    assert res.stdout.startswith("joint_limit_hqp: ")

@@ -29,6 +29,7 @@ there, an ERROR event names the signal and the time, the log is finished (indexe
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 import signal
 import sys
@@ -138,17 +139,23 @@ QPOASES_NOTICE = "qpOASES (LGPL-2.1), Ferreau, Potschka, Kirches et al. 2007-201
 def redirected_fd(fd: int, target: int) -> Iterator[None]:
     """File descriptor ``fd`` points at ``target`` inside the block (native code included).
 
-    Python's buffered stdout is flushed on entry and exit so that nothing crosses over.
+    Python's buffered stdout and the C library's stdio buffers (qpOASES prints with
+    printf) are flushed on entry and exit so that nothing crosses over.
     """
     sys.stdout.flush()
+    _LIBC.fflush(None)
     saved = os.dup(fd)
     os.dup2(target, fd)
     try:
         yield
     finally:
         sys.stdout.flush()
+        _LIBC.fflush(None)
         os.dup2(saved, fd)
         os.close(saved)
+
+
+_LIBC = ctypes.CDLL(None)  # the process's C library (fflush of native stdio buffers)
 
 
 @contextlib.contextmanager
