@@ -10,7 +10,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from cascade_reference import scipy_cascade
 
 from analyzer.controllers.base import StepInput, TaskRows
 from analyzer.controllers.hqp import HQPController
@@ -43,80 +43,10 @@ def _random_cascade(seed: int) -> tuple[int, dict[str, TaskRows], tuple]:
     return nq, tasks, stack
 
 
-def _level_constraints(fixed, A, lo, up, nq):
-    """Rows of one level in x = [u; w] as equalities C_e x = d_e and inequalities C_i x >= d_i."""
-    m = A.shape[0]
-    eq_rows, eq_rhs, in_rows, in_rhs = [], [], [], []
-    blocks = [(Af, lf, uf, False) for Af, lf, uf in fixed] + [(A, lo, up, True)]
-    for M, low, high, with_slack in blocks:
-        for i in range(M.shape[0]):
-            row = np.zeros(nq + m)
-            row[:nq] = M[i]
-            if with_slack:
-                row[nq + i] = 1.0
-            if low[i] == high[i]:
-                eq_rows.append(row)
-                eq_rhs.append(low[i])
-                continue
-            if np.isfinite(low[i]):
-                in_rows.append(row)
-                in_rhs.append(low[i])
-            if np.isfinite(high[i]):
-                in_rows.append(-row)
-                in_rhs.append(-high[i])
-    shape = (0, nq + m)
-    return (
-        np.array(eq_rows).reshape(-1, nq + m) if eq_rows else np.zeros(shape),
-        np.array(eq_rhs),
-        np.array(in_rows).reshape(-1, nq + m) if in_rows else np.zeros(shape),
-        np.array(in_rhs),
-    )
-
-
-def _solve_level(H, Ce, de, Ci, di, x0):
-    """SLSQP, then an exact KKT solve on the active set it found (kept if feasible, no worse)."""
-    constraints = (
-        [{"type": "eq", "fun": lambda x: Ce @ x - de, "jac": lambda x: Ce}] if len(de) else []
-    )
-    if len(di):
-        constraints.append({"type": "ineq", "fun": lambda x: Ci @ x - di, "jac": lambda x: Ci})
-    res = minimize(
-        lambda x: 0.5 * x @ H @ x,
-        x0,
-        jac=lambda x: H @ x,
-        constraints=constraints,
-        method="SLSQP",
-        options={"ftol": 1e-13, "maxiter": 1000},
-    )
-    x = res.x
-    active = np.abs(Ci @ x - di) < 1e-7 if len(di) else np.zeros(0, bool)
-    C = np.vstack([Ce, Ci[active]])
-    d = np.r_[de, di[active]]
-    n = len(x)
-    kkt = np.block([[H, C.T], [C, np.zeros((len(d), len(d)))]])
-    polished = np.linalg.lstsq(kkt, np.r_[np.zeros(n), d], rcond=None)[0][:n]
-    feasible = np.allclose(Ce @ polished, de, atol=1e-9) and np.all(Ci @ polished >= di - 1e-9)
-    if feasible and 0.5 * polished @ H @ polished <= 0.5 * x @ H @ x + 1e-12:
-        return polished
-    return x
-
-
 def _scipy_cascade(tasks: dict[str, TaskRows], stack, nq: int) -> np.ndarray:
     """Kanoun/Kim cascade written independently with scipy/numpy, one problem per level."""
-    fixed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    u = np.zeros(nq)
-    for k, (name,) in enumerate(stack):
-        A, lo, up = tasks[name].A, tasks[name].lower, tasks[name].upper
-        m = A.shape[0]
-        H = np.zeros((nq + m, nq + m))
-        H[nq:, nq:] = 2.0 * np.eye(m)
-        if k == len(stack) - 1:
-            H[:nq, :nq] = 2.0 * EPS * np.eye(nq)
-        x0 = np.r_[u, np.clip(A @ u, lo, up) - A @ u]
-        u = _solve_level(H, *_level_constraints(fixed, A, lo, up, nq), x0)[:nq]
-        w = np.clip(A @ u, lo, up) - A @ u
-        fixed.append((A, lo - w, up - w))
-    return u
+    levels = [[(tasks[t].A, tasks[t].lower, tasks[t].upper) for t in level] for level in stack]
+    return scipy_cascade(levels, nq, EPS)
 
 
 def test_registry_holds_the_five_plugins_and_casadi_has_them():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import combinations
+
 import numpy as np
 import pytest
 
@@ -16,8 +18,9 @@ from analyzer.controllers.hqp.transitions import (
     activation_weight,
     build_plan,
     endpoint_violation,
+    schedule_construction,
 )
-from analyzer.stack import Stack, stack_tasks
+from analyzer.stack import Stack, level_of, stack_tasks
 
 NQ = 4
 EPS = 1e-6  # the controller's default damping
@@ -120,20 +123,24 @@ def solve_plan(plan, tasks, weights, level="velocity", M=None, h=None, equality=
 # --------------------------------------------------------------------------- endpoints
 
 
+REORDERS = ("cyclic_kim", "swap", "swap_1_3_of_3", "swap_last_two")
+MODES = [(case, "paper") for case in sorted(CASES)] + [(c, "new_order") for c in REORDERS]
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 @pytest.mark.parametrize("level", ["velocity", "torque"])
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_transition_endpoints_reproduce_the_old_and_new_stacks(case, level, seed):
+@pytest.mark.parametrize(("case", "swap"), MODES)
+def test_transition_endpoints_reproduce_the_old_and_new_stacks(case, swap, level, seed):
     old, new = CASES[case]
     tasks = random_tasks(seed)
     M, h = dynamics(seed) if level == "torque" else (None, None)
     u_old, u_new = plain(tasks, old, level, M, h), plain(tasks, new, level, M, h)
     assert np.abs(u_new - u_old).max() > 1e-3  # a real conflict: abrupt switching would jump
-    controller = HQPController(nq=NQ, level=level, transition="hqp")
+    controller = HQPController(nq=NQ, level=level, transition="hqp", swap=swap)
     start = step(controller, tasks, old, new, 0.0, M=M, h=h)
     assert start.found, start.status
     np.testing.assert_allclose(start.command, u_old, atol=1e-8)
-    plan = build_plan(old, new, in_transition=True)
+    plan = build_plan(old, new, in_transition=True, swap=swap)
     np.testing.assert_allclose(solve_plan(plan, tasks, {BETA: 1.0}, level, M, h), u_new, atol=1e-8)
     end = step(controller, tasks, old, new, 1.0 - 1e-12, M=M, h=h)  # hot-started, nearly done
     np.testing.assert_allclose(end.command, u_new, atol=1e-8)
@@ -155,12 +162,12 @@ def assert_continuous(command, lo: float = 0.0, hi: float = 1.0) -> float:
     return coarse
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_transition_is_continuous_in_beta(case):
+@pytest.mark.parametrize(("case", "swap"), MODES)
+def test_transition_is_continuous_in_beta(case, swap):
     old, new = CASES[case]
     for seed in (0, 1):
         tasks = random_tasks(seed)
-        controller = HQPController(nq=NQ, level="velocity", transition="hqp")
+        controller = HQPController(nq=NQ, level="velocity", transition="hqp", swap=swap)
         coarse = assert_continuous(lambda b: step(controller, tasks, old, new, b).command)  # noqa: B023
         assert coarse < 0.5 * np.abs(plain(tasks, new) - plain(tasks, old)).max()
 
@@ -181,8 +188,8 @@ def _levels(n: int) -> Stack:
     return tuple((f"t{i}",) for i in range(1, n + 1))
 
 
-def _count(old: Stack, new: Stack) -> int:
-    return len(qp_nodes(build_plan(old, new, in_transition=True))[0])
+def _count(old: Stack, new: Stack, swap: str = "paper") -> int:
+    return len(qp_nodes(build_plan(old, new, in_transition=True, swap=swap))[0])
 
 
 NK = [(n, k) for n in range(1, 6) for k in range(1, n + 1)]
@@ -209,24 +216,28 @@ def test_replacement_counts(n, k):
         assert _count(old, new) == 4
 
 
+@pytest.mark.parametrize("swap", ["paper", "new_order"])
 @pytest.mark.parametrize(("n", "k"), [(n, k) for n in range(2, 6) for k in range(1, n)])
-def test_swap_counts_match_the_paper(n, k):
+def test_swap_counts_match_the_paper(n, k, swap):
     old = _levels(n)
     new = (*old[: k - 1], old[k], old[k - 1], *old[k + 1 :])
-    assert _count(old, new) == 3 * n - 2 * k + 2  # Kim 2019 Sec. III-B; 6 for two tasks
+    assert _count(old, new, swap) == 3 * n - 2 * k + 2  # Kim 2019 Sec. III-B; 6 for two tasks
+    if n == 2:
+        assert _count(old, new, swap) == 6
 
 
-def _equality_count(old: Stack, new: Stack) -> int:
+def _equality_count(old: Stack, new: Stack, swap: str = "paper") -> int:
     tasks = stack_tasks(old) + stack_tasks(new)
-    plan = build_plan(old, new, in_transition=True)
+    plan = build_plan(old, new, in_transition=True, swap=swap)
     return len(qp_nodes(plan, dict.fromkeys(tasks, True))[0])
 
 
+@pytest.mark.parametrize("swap", ["paper", "new_order"])
 @pytest.mark.parametrize(("n", "k"), [(n, k) for n in range(2, 6) for k in range(1, n)])
-def test_swap_of_equality_levels_solves_the_references_down_to_the_swapped_pair(n, k):
+def test_swap_of_equality_levels_solves_the_references_down_to_the_swapped_pair(n, k, swap):
     old = _levels(n)
     new = (*old[: k - 1], old[k], old[k - 1], *old[k + 1 :])
-    assert _equality_count(old, new) == n + 4
+    assert _equality_count(old, new, swap) == n + 4
     # Kim's 3n - 2k + 2 solves both references in full; equal only for the last two levels
     assert (n + 4 == 3 * n - 2 * k + 2) == (k == n - 1)
 
@@ -289,28 +300,104 @@ def test_step_reports_the_number_of_conic_solves():
 # --------------------------------------------------------------------------- construction
 
 
-def test_paper_order_swap_of_the_last_two_levels_is_not_exact_with_damping():
-    """Kim eq. (17) keeps T1 above T2; at β = 1 T2 is then solved full in the damped last
-    level with the new stack's last level T1 pinned above: E2 fails (see transitions.py)."""
-    paper = CascadeSpec(
+def test_paper_swap_of_the_last_two_levels_is_kim_eq_17_in_the_old_order():
+    """Kim eq. (17): T1 (leaving) above T2 (arriving), both blended towards the other order's
+    β-scaled reference; E2 (b) holds at both ends with the damping towards the reference."""
+    old, new = CASES["swap_last_two"]
+    final = build_plan(old, new, in_transition=True).cascade("final")
+    expected = CascadeSpec(
         "final",
         (
             (Block("a", complement(BETA), ((weight(BETA), NEW),)),),
             (Block("b", weight(BETA), ((complement(BETA), OLD),)),),
         ),
+        ((complement(BETA), OLD), (weight(BETA), NEW)),
     )
-    reason = endpoint_violation(paper, (("b",), ("a",)), {BETA: 1.0}, NEW)
-    assert reason is not None and "last level" in reason
-    ours = build_plan(*CASES["swap_last_two"], in_transition=True)
-    final = ours.cascade(ours.output)
-    assert endpoint_violation(final, CASES["swap_last_two"][0], {BETA: 0.0}, OLD) is None
-    assert endpoint_violation(final, CASES["swap_last_two"][1], {BETA: 1.0}, NEW) is None
-    assert final.levels[-1][0].sigma == ZERO  # the sinking last task is pinned throughout
+    assert final == expected
+    assert endpoint_violation(final, old, {BETA: 0.0}, OLD) is None
+    assert endpoint_violation(final, new, {BETA: 1.0}, NEW) is None
+    # C's last level b is full at β = 1, the new stack's last level a pinned above it: with
+    # the damping towards u*_new that is exact (E2 (b)); towards 0 it is not
+    plain_damping = CascadeSpec("final", expected.levels)
+    assert endpoint_violation(plain_damping, new, {BETA: 1.0}, NEW) is not None
+    other = build_plan(old, new, in_transition=True, swap="new_order").cascade("final")
+    assert [b.task for level in other.levels for b in level] == ["b", "a"]
+    assert other.levels[-1][0].sigma == ZERO  # new_order pins the sinking last task throughout
 
 
 def test_every_event_of_the_cases_is_supported():
     for old, new in CASES.values():
-        assert HQPController.unsupported_event(old, new, "hqp") is None
+        for swap in ("paper", "new_order"):
+            assert HQPController.unsupported_event(old, new, "hqp", swap) is None
+
+
+def _ordered_partitions(tasks: tuple[str, ...]):
+    """Every stack over exactly ``tasks`` (ordered set partitions)."""
+    if not tasks:
+        yield ()
+        return
+    n = len(tasks)
+    for mask in range(1, 2**n):
+        first = tuple(t for i, t in enumerate(tasks) if mask >> i & 1)
+        rest = tuple(t for i, t in enumerate(tasks) if not mask >> i & 1)
+        for tail in _ordered_partitions(rest):
+            yield (first, *tail)
+
+
+def _all_stacks(names: str) -> list[Stack]:
+    return [
+        stack
+        for size in range(len(names) + 1)
+        for subset in combinations(names, size)
+        for stack in _ordered_partitions(subset)
+    ]
+
+
+def _reorders(old: Stack, new: Stack) -> bool:
+    """True when two kept tasks change their relative priority (above / same / below)."""
+    lo, ln = level_of(old), level_of(new)
+    kept = [t for t in lo if t in ln]
+    return any(np.sign(lo[x] - lo[y]) != np.sign(ln[x] - ln[y]) for x in kept for y in kept)
+
+
+def _canonical(schedule) -> tuple:
+    """The cascades with the blocks of each level in name order (the same QPs)."""
+    return tuple(
+        (c.name, tuple(tuple(sorted(level, key=lambda b: b.task)) for level in c.levels), c.target)
+        for c in schedule.cascades
+    )
+
+
+def test_the_paper_construction_is_exact_at_both_ends_of_every_event_over_four_tasks():
+    stacks = _all_stacks("abcd")
+    assert len(stacks) == 150
+    for old in stacks:
+        for new in stacks:
+            if old != new:  # raises UnsupportedTransitionError if E1/E2 fail at an endpoint
+                schedule_construction(old, new, "paper")
+
+
+def test_both_constructions_differ_only_on_reorders_over_three_tasks():
+    stacks = _all_stacks("abc")
+    differing = 0
+    for old in stacks:
+        for new in stacks:
+            if old == new:
+                continue
+            paper = schedule_construction(old, new, "paper")
+            other = schedule_construction(old, new, "new_order")
+            if _reorders(old, new):
+                differing += _canonical(paper) != _canonical(other)
+            else:  # insertions, removals, replacements: eq. (11), (13) in both
+                assert _canonical(paper) == _canonical(other), (old, new)
+    assert differing > 0
+
+
+def test_a_bad_swap_option_names_the_key_and_the_allowed_values():
+    with pytest.raises(ValueError, match=r"'swap'.*\['new_order', 'paper'\].*'old_order'"):
+        HQPController(nq=NQ, level="velocity", transition="hqp", swap="old_order")
+    with pytest.raises(ValueError, match="'swap'"):
+        build_plan(*CASES["swap"], in_transition=True, swap="paper_order")
 
 
 # --------------------------------------------------------------------------- activations

@@ -13,9 +13,11 @@ from analyzer.controllers.hqp.plan import Plan
 from analyzer.controllers.hqp.solvers import SOLVERS, QPStatus, solver_spec
 from analyzer.controllers.hqp.transitions import (
     BETA,
+    PAPER,
     UnsupportedTransitionError,
     activation_weight,
     build_plan,
+    check_swap,
     schedule_construction,
 )
 from analyzer.stack import Stack, stack_tasks
@@ -31,6 +33,7 @@ OPTIONS = frozenset(
         "fused",
         "task_weights",
         "equality_slacks",
+        "swap",
     }
 )
 EQUALITY_SLACKS = frozenset({"keep", "eliminate"})
@@ -103,6 +106,12 @@ class HQPController:
         equality_slacks: ``"keep"`` (slack variables for every row) or ``"eliminate"``
             (equality rows as a least-squares objective, fewer variables and rows); default
             per solver, ``"eliminate"`` for DAQP only (measured, see :mod:`.solvers`).
+        swap: construction of the final cascade of an event that reorders kept tasks
+            (swaps, cyclic reorders, compound events): ``"paper"`` (default, Kim eq. (17):
+            C keeps the old level order, the moved tasks' bounds blend towards the other
+            order's β-scaled reference) or ``"new_order"`` (the same blended bounds solved
+            in the new level order). Insertions, removals and replacements are the same in
+            both. See :mod:`.transitions`.
 
     Each step reports ``qp_count`` (conic solves), the cumulative command after each level
     of ``new`` in ``level_commands`` (the solution of the QP that finishes that level), and
@@ -157,6 +166,7 @@ class HQPController:
         self.eliminate_equality_slacks = (
             spec.eliminate_equality_slacks if slacks is None else slacks == "eliminate"
         )
+        self.swap = check_swap(options.get("swap", PAPER))
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
         self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
@@ -173,12 +183,18 @@ class HQPController:
         return mode or alias or "step"
 
     @classmethod
-    def unsupported_event(cls, old: Stack, new: Stack, transition: str) -> str | None:
-        """Why ``old -> new`` has no exact continuous construction (None if it has one)."""
+    def unsupported_event(
+        cls, old: Stack, new: Stack, transition: str, swap: str = PAPER
+    ) -> str | None:
+        """Why ``old -> new`` has no exact continuous construction (None if it has one).
+
+        Both values of ``swap`` support the same events (every pair of stacks over up to
+        four tasks, tested), so the runner's check without the option is exact.
+        """
         if transition != "hqp" or old == new:
             return None
         try:
-            schedule_construction(old, new)
+            schedule_construction(old, new, swap)
         except UnsupportedTransitionError as exc:
             return f"hqp transition {old} -> {new}: {exc}"
         return None
@@ -236,7 +252,12 @@ class HQPController:
         if key not in self._plans:
             try:
                 plan = build_plan(
-                    old, new, in_transition=in_transition, partial=partial, state_full=state_full
+                    old,
+                    new,
+                    in_transition=in_transition,
+                    partial=partial,
+                    state_full=state_full,
+                    swap=self.swap,
                 )
             except UnsupportedTransitionError as exc:
                 self._plans[key] = exc

@@ -131,6 +131,10 @@ FINAL = "final"
 KEEP, ARRIVE, LEAVE, PIN = "keep", "arrive", "leave", "pin"
 FULL_AT_START = frozenset({KEEP, LEAVE})
 FULL_AT_END = frozenset({KEEP, ARRIVE})
+PAPER, NEW_ORDER = "paper", "new_order"
+SWAPS = (PAPER, NEW_ORDER)
+"""Values of ``controller_options.swap``: C in the old level order (Kim eq. (17), default) or
+in the new one (the construction before issue 15)."""
 
 
 class UnsupportedTransitionError(ValueError):
@@ -156,14 +160,19 @@ def _sign(x: int) -> int:
 # --------------------------------------------------------------------------- roles
 
 
-def schedule_roles(old: Stack, new: Stack) -> dict[str, str]:
+def schedule_roles(old: Stack, new: Stack, swap: str = PAPER) -> dict[str, str]:
     """Role of every task of old ∪ new before the last-level rule (see module docstring).
 
     A kept task *rises* if some kept task that was strictly above it is now at or below its
     level, or a mate of its old level is now strictly below it; it *sinks* in the mirrored
-    case. Rising tasks arrive; tasks that only sink leave, unless their new level also holds
-    a task that is full at β = 1 (a pinned row next to a full mate of the same level would
-    not reproduce the new stack, see E1), in which case they are kept.
+    case. Inserted tasks arrive, removed tasks leave.
+
+    ``swap = "paper"`` (C in the old order): sinking tasks leave; tasks that only rise
+    arrive, unless their old level also holds a task that is full at β = 0 (a pinned row
+    next to a full mate of the same level would not reproduce the old stack, see E1), in
+    which case they are kept. ``swap = "new_order"`` (C in the new order), the mirror image:
+    rising tasks arrive; tasks that only sink leave, unless their new level also holds a
+    task that is full at β = 1, in which case they are kept.
     """
     lo, ln = level_of(old), level_of(new)
     kept = [t for t in stack_tasks(new) if t in lo]
@@ -184,52 +193,83 @@ def schedule_roles(old: Stack, new: Stack) -> dict[str, str]:
 
     roles = {t: ARRIVE for t in stack_tasks(new) if t not in lo}
     roles.update({t: LEAVE for t in stack_tasks(old) if t not in ln})
+    if swap == NEW_ORDER:
+        for t in kept:
+            roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
+        for level in new:
+            if any(roles[t] != LEAVE for t in level):
+                roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
+        return roles
     for t in kept:
-        roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
-    for level in new:
-        if any(roles[t] != LEAVE for t in level):
-            roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
+        roles[t] = LEAVE if sinks(t) else ARRIVE if rises(t) else KEEP
+    for level in old:
+        if any(roles[t] != ARRIVE for t in level):
+            roles.update({t: KEEP for t in level if roles[t] == ARRIVE and t in ln})
     return roles
 
 
-def final_layout(old: Stack, new: Stack, roles: Mapping[str, str]) -> list[list[str]]:
-    """Levels of the final cascade C: the new stack's levels plus the removed tasks.
+def final_layout(
+    old: Stack, new: Stack, roles: Mapping[str, str], swap: str = PAPER
+) -> list[list[str]]:
+    """Levels of the final cascade C (``swap``: ``"paper"`` old order, ``"new_order"`` new).
 
-    A removed task joins the level of its old mates that are full at β = 0 (they share one
-    new level, else one of them would rise); without such mates the removed tasks of one old
-    level form their own level, placed right below the last level holding a task that was
-    above them (or an old mate), as high as the old order allows (Kim eq. (13) puts the
-    replaced task above the replacing one).
+    ``"paper"`` (Kim eq. (13), (17)): the old stack's levels, removed tasks included, plus the
+    inserted tasks. An inserted task joins the level of its new mates that are full at β = 1
+    when they share one level of C; otherwise the inserted tasks of one new level form their
+    own level, placed right above the first level holding a task that is below them in the
+    new stack and full at β = 1, i.e. as low as the new order allows (eq. (13) puts the
+    replaced task above the replacing one). Paper decision: the paper places only the two
+    tasks of eq. (11)/(13)/(17); this placement is the one that keeps eq. (13) for
+    replacements at any level and leaves the old stack's levels untouched.
+
+    ``"new_order"``: the new stack's levels plus the removed tasks, mirrored: a removed task
+    joins the level of its old mates that are full at β = 0 (they share one new level, else
+    one of them would rise); without such mates the removed tasks of one old level form their
+    own level, placed right below the last level holding a task that was above them (or an
+    old mate), as high as the old order allows.
 
     Raises:
-        UnsupportedTransitionError: a removed task cannot be placed between its old superiors
-            and its old inferiors that are full at β = 0.
+        UnsupportedTransitionError: a moved-in task cannot be placed between its superiors
+            and its inferiors that are full at the endpoint where it is full.
     """
-    lo, ln = level_of(old), level_of(new)
-    levels = [list(level) for level in new]
-    for j, old_level in enumerate(old):
-        removed = [t for t in old_level if t not in ln]
-        if not removed:
+    if swap == NEW_ORDER:
+        return _merged_layout(new, old, roles, FULL_AT_START, high=True)
+    return _merged_layout(old, new, roles, FULL_AT_END, high=False)
+
+
+def _merged_layout(
+    base: Stack, other: Stack, roles: Mapping[str, str], full: frozenset[str], *, high: bool
+) -> list[list[str]]:
+    """``base``'s levels plus the tasks of ``other`` that ``base`` lacks (see final_layout).
+
+    ``full``: the roles that are full at ``other``'s endpoint; ``high``: place a group of
+    missing tasks as high as ``other``'s order allows (else as low).
+    """
+    rank_base, rank = level_of(base), level_of(other)
+    levels = [list(level) for level in base]
+    for j, other_level in enumerate(other):
+        missing = [t for t in other_level if t not in rank_base]
+        if not missing:
             continue
-        mates = {t for t in old_level if t in ln and roles[t] in FULL_AT_START}
+        mates = {t for t in other_level if t in rank_base and roles[t] in full}
         where = {i for i, level in enumerate(levels) for t in level if t in mates}
         if len(where) == 1:
-            levels[where.pop()].extend(removed)
+            levels[where.pop()].extend(missing)
             continue
-        above = [i for i, level in enumerate(levels) for t in level if lo.get(t, j + 1) <= j]
+        above = [i for i, level in enumerate(levels) for t in level if rank.get(t, j + 1) <= j]
         below = [
             i
             for i, level in enumerate(levels)
             for t in level
-            if lo.get(t, -1) > j and roles[t] in FULL_AT_START
+            if rank.get(t, -1) > j and roles[t] in full
         ]
-        position = max(above, default=-1) + 1
-        if below and min(below) < position:
+        first, last = min(below, default=len(levels)), max(above, default=-1) + 1
+        if first < last:
             raise UnsupportedTransitionError(
-                f"removed task(s) {removed} cannot be placed below their old superiors "
-                "and above their old inferiors in the new order"
+                f"task(s) {missing} cannot be placed below their superiors and above their "
+                "full inferiors"
             )
-        levels.insert(position, removed)
+        levels.insert(last if high else first, missing)
     return levels
 
 
@@ -238,15 +278,21 @@ def _level_index(levels: list[list[str]]) -> dict[str, int]:
 
 
 def last_level_rule(
-    old: Stack, new: Stack, levels: list[list[str]], roles: dict[str, str]
+    old: Stack,
+    new: Stack,
+    levels: list[list[str]],
+    roles: dict[str, str],
+    swap: str = PAPER,
 ) -> tuple[bool, bool]:
     """Apply E2 (module docstring) in place to ``roles``; return (zero target at β = 0, at 1).
 
     At each endpoint, either the last level of that endpoint's stack is full in C's last
-    level (target: damping towards 0, as in the plain cascade), or it is pinned, and then
-    every task that would be full in C's last level at that endpoint is pinned too (target:
-    prox towards the reference). A full task of the stack's last level anywhere else is
+    level (target: damping towards 0, as in the plain cascade), or it is pinned (target: prox
+    towards the reference, E2 (b)). A full task of the stack's last level anywhere else is
     pinned at that endpoint ("keep" -> "arrive"/"leave", "leave"/"arrive" -> "pin").
+    ``swap = "new_order"`` also pins, in case (b), every task that would be full in C's last
+    level at that endpoint (the construction before issue 15, see the module docstring);
+    ``"paper"`` leaves them full, as eq. (17) does.
     """
     where = _level_index(levels)
     last = len(levels) - 1
@@ -260,7 +306,8 @@ def last_level_rule(
             and all(where[t] < last for t in tail if roles[t] not in full)
         ):
             return True
-        for t in [*full_tail, *levels[last]]:
+        bottom = levels[last] if swap == NEW_ORDER else []
+        for t in [*full_tail, *bottom]:
             if roles[t] in full:
                 roles[t] = pin_as[roles[t]]
         return False
@@ -308,6 +355,7 @@ class Schedule:
         layout_roles: the roles the layout was computed with (before that rule).
         layout: levels (task names) of the final cascade C.
         cascades: the cascades, references first, C (named ``final``) last.
+        swap: the construction, ``"paper"`` or ``"new_order"`` (:data:`SWAPS`).
     """
 
     old: Stack
@@ -316,18 +364,36 @@ class Schedule:
     layout_roles: Mapping[str, str]
     layout: tuple[tuple[str, ...], ...]
     cascades: tuple[CascadeSpec, ...]
+    swap: str = PAPER
 
 
-def schedule_construction(old: Stack, new: Stack) -> Schedule:
+def check_swap(swap: str) -> str:
+    """``swap`` if it names a construction of :data:`SWAPS`.
+
+    Raises:
+        ValueError: naming the option ``swap`` and the allowed values.
+    """
+    if swap not in SWAPS:
+        raise ValueError(f"option 'swap': expected one of {sorted(SWAPS)}, got {swap!r}")
+    return swap
+
+
+def schedule_construction(old: Stack, new: Stack, swap: str = PAPER) -> Schedule:
     """Roles, layout and cascades of the event ``old -> new`` (see module docstring).
+
+    Args:
+        old, new: the stacks of the event.
+        swap: ``"paper"`` (C in the old order, Kim eq. (17)) or ``"new_order"``.
 
     Raises:
         UnsupportedTransitionError: no construction satisfying E1/E2 was found.
+        ValueError: ``swap`` is not one of :data:`SWAPS`.
     """
-    layout_roles = schedule_roles(old, new)
-    layout = final_layout(old, new, layout_roles)
+    check_swap(swap)
+    layout_roles = schedule_roles(old, new, swap)
+    layout = final_layout(old, new, layout_roles, swap)
     roles = dict(layout_roles)
-    zero_start, zero_end = last_level_rule(old, new, layout, roles)
+    zero_start, zero_end = last_level_rule(old, new, layout, roles, swap)
     target: list[Offset] = []
     if not zero_start:
         target.append((complement(BETA), OLD))
@@ -341,7 +407,7 @@ def schedule_construction(old: Stack, new: Stack) -> Schedule:
         if side in refs
     ]
     schedule = Schedule(
-        old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final)
+        old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final), swap
     )
     for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
         reason = endpoint_violation(final, stack, {BETA: beta}, ref)
@@ -414,8 +480,7 @@ def endpoint_violation(
         if any(where[t] != last for t in tail_full):
             return "the stack's last level is solved in a pure (undamped) level"
         return None if toward_zero else "damping target is not the plain one"
-    if any(state[b.task] == "full" for b in cascade.levels[-1]):
-        return "the last level holds full rows while damping towards the reference"
+    # E2 (b): full rows of C's last level are tasks of one pure level of the stack (E1 above)
     return None if toward_exact else "damping target is not the reference solution"
 
 
@@ -485,7 +550,7 @@ def _layouts(
     """Level layouts of the old reference, new reference and C with ``present`` tasks."""
     roles = {**schedule.layout_roles, **{t: KEEP for t in present}}
     old_q, new_q = _restrict(old, set(schedule.roles) | present), _restrict(new, roles)
-    layout = final_layout(old_q, new_q, roles)
+    layout = final_layout(old_q, new_q, roles, schedule.swap)
     base = set(schedule.roles)
     if [[t for t in level if t in base] for level in layout if set(level) & base] != [
         list(level) for level in schedule.layout
@@ -501,6 +566,7 @@ def build_plan(
     in_transition: bool,
     partial: Iterable[str] = (),
     state_full: Iterable[str] = (),
+    swap: str = PAPER,
 ) -> Plan:
     """The plan of one step.
 
@@ -511,6 +577,8 @@ def build_plan(
         partial: state-driven tasks of both stacks with 0 < h < 1.
         state_full: state-driven tasks of both stacks with h = 1 (inserted on top of the
             event's construction during an event, plain rows otherwise).
+        swap: the event's construction, ``"paper"`` (C in the old level order, Kim eq.
+            (17), the default) or ``"new_order"`` (see the module docstring).
 
     Returns:
         The plan; the weight vector order is ``beta`` (if in transition) then one
@@ -518,7 +586,9 @@ def build_plan(
 
     Raises:
         UnsupportedTransitionError: the event or the activations have no exact construction here.
+        ValueError: ``swap`` is not one of :data:`SWAPS`.
     """
+    check_swap(swap)
     partial = frozenset(partial)
     state_full = frozenset(
         t for t in state_full if in_transition and _in_place(t, old, new)
@@ -530,12 +600,12 @@ def build_plan(
     base_old = _restrict(old, set(stack_tasks(old)) - outer)
     base_new = _restrict(new, set(stack_tasks(new)) - outer)
     if in_transition and base_old != base_new:
-        schedule = schedule_construction(base_old, base_new)
+        schedule = schedule_construction(base_old, base_new, swap)
     else:
         roles = {t: KEEP for t in stack_tasks(base_new)}
         layout = tuple(base_new)
         cascades = (plain_cascade(FINAL, base_new),)
-        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades)
+        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades, swap)
         old = new
     cascades: list[CascadeSpec] = []
     for size in range(len(partial) + 1):
@@ -581,11 +651,15 @@ __all__ = [
     "BETA",
     "FINAL",
     "NEW",
+    "NEW_ORDER",
     "OLD",
+    "PAPER",
+    "SWAPS",
     "Schedule",
     "UnsupportedTransitionError",
     "activation_weight",
     "build_plan",
+    "check_swap",
     "endpoint_violation",
     "final_layout",
     "last_level_rule",
