@@ -16,11 +16,49 @@ pin        A ((1 − β) u*_old(β) + β u*_new(β))   pinned to u*_old       pi
 u*_old(β) / u*_new(β) are the two reference cascades (the paper's q*_{12i} / q*_{21i}):
 the old stack with its leaving rows scaled by (1 − β) and the new stack with its arriving
 rows scaled by β (no offsets, as eq. (14)–(15)); they equal u*_old at β = 0 and u*_new at
-β = 1. C is written in the new order, the removed tasks placed as high as their old order
-allows (eq. (13) puts the replaced task above the replacing one). Inserted tasks arrive,
-removed tasks leave; a kept task that rises over a task that was above it (or splits
-upwards out of its level) arrives, one that only sinks leaves (paper-style: both tasks of
-a swap get β-scaled bounds and an offset from the other order, eq. (17)); the others keep.
+β = 1. Inserted tasks arrive, removed tasks leave, and the others keep, unless the event
+reorders them (a swap, a non-consecutive swap, a cyclic reorder, several at once). Two
+constructions of C exist for those, ``controller_options.swap``:
+
+* ``"paper"`` (default, Kim eq. (13), (17)): C keeps the **old** level order, removed tasks
+  in their old levels; inserted tasks are placed as low as the new order allows (right
+  above their first inferior that is full at β = 1), so that a replaced task stays above
+  the replacing one (eq. (13)). A kept task that *sinks* (some task that was below it, or
+  an old mate, ends above it) leaves; one that only *rises* arrives. For the swap
+  T1 ≺ T2 → T2 ≺ T1 this is eq. (17) exactly: T1 (leave) in the earlier QP with bounds
+  (1 − β) b1 + β J1 q*_{21i}, then T2 (arrive) with β b2 + (1 − β) J2 q*_{12i}.
+* ``"new_order"`` (the construction before issue 15): the same roles mirrored (a task that
+  rises arrives, one that only sinks leaves) and C in the **new** level order, removed
+  tasks placed as high as their old order allows. Same bounds as eq. (17) for a swap, but
+  solved with T2 first, which moves the middle of a swap (not its ends); kept as an
+  option for comparison (scripts/swap_constructions.py runs both on the shipped swap
+  cases, results/swap_constructions/SWAP.md).
+
+Both give the same plans, up to the order of the blocks inside a level, for every event
+that does not reorder kept tasks (insertions, removals, replacements; tested over every
+event of up to three tasks), and both are exact at β = 0 and β = 1 for every event of up
+to four tasks (22350 pairs of stacks; tested for ``"paper"``, checked once for
+``"new_order"``).
+
+Paper decisions (where Kim 2019 Sec. III leaves the general case open):
+
+* one progress β for all moved tasks: β1 = 1 − β for the task that leaves its place, β2 = β
+  for the one that takes it (Fig. 3 uses two monotone profiles; we use one profile and its
+  complement, which meet the paper's endpoint values β1 = 0, β2 = 1 at the end).
+* eq. (17) offsets T1 by q*_{21i} and T2 by q*_{12i}, q*_{12i} the old order with T1 scaled
+  by β1 and q*_{21i} the new order with T2 scaled by β2, taken as written. Levels below the
+  pair are part of both references (the two-task formula has none).
+* the paper's last QP minimises ‖w‖ alone; ours adds the damping ε ‖D u + e − t‖²
+  (:mod:`.plan`). When an endpoint stack's last level is pinned in C (a swap of the last
+  two levels: at β = 0 T2 is pinned to q*_{12i}, at β = 1 T1 to q*_{21i}), the damping
+  targets that endpoint's reference, t = (1 − β) (D u*_old + e) + β (D u*_new + e);
+  this makes eq. (17)'s last QP unique and exact at both ends (E2 (b) below).
+* non-consecutive swaps, cyclic reorders and simultaneous events follow the same principle
+  (old order kept, moved tasks blended towards the other order's β-scaled reference). A
+  task that both rises and sinks (T3 in T1 ≺ T3 ≺ T2 → T2 ≺ T3 ≺ T1) leaves: in the old
+  order it sits above a task (T2) that must be solved before it at β = 1, so it can only
+  be pinned there. A rising task with an old mate that is full at β = 0 is kept (a pinned
+  row next to a full mate would not reproduce the old stack, E1).
 
 Endpoint lemma (why β = 0 gives u*_old and β = 1 gives u*_new exactly). Let S be the stack
 of the endpoint, and call a row *pinned* when its bounds are ``A u*_S`` (a one-sided row
@@ -31,8 +69,9 @@ Suppose that at this endpoint
       pinned in X's level), and each S-level mate of X full in X's level or pinned in an
       earlier one; every row of C that is not an S task is pinned;
   E2. either (a) the last level L of S is full in C's last level and C damps towards 0 as
-      S does, or (b) no task of L is full anywhere, no row of C's last level is full, and
-      C damps towards the reference, ``t = D u*_S + e`` ("prox").
+      S does, or (b) no task of L is full anywhere, and C damps towards the reference,
+      ``t = D u*_S + e`` ("prox"); C's last level may then hold full rows (E1 makes them
+      the tasks, or some of the tasks, of one pure level j of S).
 
 Then the solution of C is u*_S. Proof by induction over C's levels: the feasible set of a
 level of C is contained in the one S's level of the same task sees (E1: all of its
@@ -40,21 +79,24 @@ S-superiors are constrained at least as tightly, by their S-slacks or by pins), 
 contains u*_S (pins are satisfied by u*_S). A pure level's least slack is unique, so over
 the subset it is attained at u*_S and equals S's; pinned rows have slack 0 at u*_S. At the
 last level, in case (a) u*_S minimises ``‖w_L‖² + ε‖D u + e‖²`` over a superset and is
-feasible, hence optimal, and unique by strict convexity; in case (b) all rows have slack 0
-at u*_S and so has the prox term, so u*_S is the unique minimiser. □
+feasible, hence optimal, and unique by strict convexity. In case (b) every term is
+minimal at u*_S: pinned rows and the prox term are 0 there; the full rows' slack is, over
+the feasible set F of C's last level, at least S's least slack of level j (F is contained
+in the set S's level j sees, the pinned mates' slacks are fixed on F), which u*_S attains;
+so u*_S is a minimiser, unique because ε‖D (u − u*_S)‖² is strictly convex (D = I or M). □
 
 The damping of S's last level is what makes E2 necessary: that slack is damped, not least,
-so L may not be solved in a pure level of C. When the roles would leave L full in a pure
-level, L's tasks are pinned at that endpoint, i.e. the last level transitions too
-("keep" → "arrive" at β = 0 or "leave" at β = 1, "leave"/"arrive" → "pin"), and so are
-the rows that would be full in C's last level. The latter is not needed in exact
-arithmetic (a full row of a pure S-level has its least slack at u*_S) but it is in
-floating point: re-minimising such a row in the last level, whose only curvature in the
-free directions is ε, moves u by (upstream solver error) / ε, measured 1e-6 with the
-default ε. Every level but the last minimises its slack alone (plus the solver's tiny
-proximal term, see :mod:`.solvers`). :func:`endpoint_violation` checks E1/E2 on any
-construction; every pair of distinct stacks over up to four tasks (any grouping into
-levels, 22052 events) passes the check with the rule below.
+so L may not be solved in a pure level of C (nor as a full row of a prox-damped level).
+When the roles would leave L full in a pure level, L's tasks are pinned at that endpoint,
+i.e. the last level transitions too ("keep" → "arrive" at β = 0 or "leave" at β = 1,
+"leave"/"arrive" → "pin"). ``"new_order"`` also pins the rows that would be full in C's
+last level in case (b) (a floating-point precaution of that construction: re-minimising
+such a row in the last level, whose only curvature in the free directions is ε, was
+measured before issue 15 to move u by 1e-6); ``"paper"`` keeps them full, as eq. (17) does, and its
+endpoints reproduce both stacks to 1e-8 in the tests (random conflicting stacks with
+inequalities, velocity and torque level, qpOASES). Every level but the last minimises its
+slack alone (plus the solver's tiny proximal term, see :mod:`.solvers`).
+:func:`endpoint_violation` checks E1/E2 on any construction.
 
 QP counts (k = 1-based level; the old stack, the new stack and C share the levels above
 the first changed one, which are solved once):
@@ -72,12 +114,10 @@ the first changed one, which are solved once):
   endpoint is off; this costs N − k QPs more than the formula. Eq. (16) is garbled (both
   offsets read q*_{ki}); as in eq. (13) we offset the removed task by the new-stack
   reference and the inserted task by the old-stack one.
-* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks). The
-  paper's eq. (17) keeps the old order (T1 leaving above T2 arriving); with the damped last
-  level that order violates E2 at β = 1 when the two are the last levels (T2 full in C's
-  last level, the new stack's last task T1 pinned above it), the new order does not. For a
-  swap of the last two levels the sinking task is C's last level, so E2 pins it at both
-  endpoints: its rows follow the interpolated reference, A ((1 − β) u*_old + β u*_new).
+* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks), in
+  both constructions: the prefix k − 1, then n − k + 1 levels each for q*_{12i}, q*_{21i}
+  and C. For a swap of the last two levels both references also serve as the damping
+  target of C (E2 (b) at both ends).
 * non-consecutive swaps, cyclic reorders and several simultaneous events use the same
   rule; the count is |prefix| + |old below it| + |new below it| + |C below it|, without
   the references that no row and no damping target uses.
@@ -86,9 +126,10 @@ the first changed one, which are solved once):
   equality task X that value is fixed at X's own level of the reference, so the engine
   stops a reference after the deepest such level (:func:`.cascade.solved_levels`): a
   swap of equality levels k, k + 1 of n then costs n + 4 (7 instead of 9 for k = 1 of
-  n = 3; unchanged for the last two levels, whose sinking task is pinned towards both
-  references as a damping target). Insertions and replacements are unchanged (the
-  offset task is not in the reference it is offset by).
+  n = 3; unchanged for the last two levels, whose references are damping targets), in
+  both constructions (the moved tasks sit at level k + 1 of the reference they are offset
+  by). Insertions and replacements are unchanged (the offset task is not in the reference
+  it is offset by).
 
 State-driven activations (joint-limit buffer, distance, manipulability) act on tasks that
 stay in the stack. A task T with 0 < h < 1 is inserted with weight h relative to the same
