@@ -51,7 +51,8 @@ def test_event_rows_take_peaks_inside_the_window_and_errors_at_its_middle():
     event = SimpleNamespace(t=1.0, end=3.0, old=(("T1",), ("T2",)), new=(("T2",), ("T1",)))
     (row,) = swap_constructions.event_rows("case", "paper", run, [event])
     assert (row.peak_dq, row.peak_command, row.failed_steps) == (2.5, 7.0, 1)
+    assert row.peak_jump == 7.0  # 0 -> 7 -> 0 inside; the 99 after the window not counted
     assert row.mid_errors == (("T2", 2.0),)  # T1 not in the stack there (level -1)
     assert row.change == "T1 < T2 → T2 < T1"
     text = swap_constructions.markdown([row], {"case": "torque"}, "cmd")
-    assert "| 1–3 | T1 < T2 → T2 < T1 | paper | 2.5 | 7 | 2 | 1 |" in text
+    assert "| 1–3 | T1 < T2 → T2 < T1 | paper | 2.5 | 7 | 7 | 2 | 1 |" in text
