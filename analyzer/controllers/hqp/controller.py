@@ -189,7 +189,8 @@ class HQPController:
         """Why ``old -> new`` has no exact continuous construction (None if it has one).
 
         Both values of ``swap`` support the same events (every pair of stacks over up to
-        four tasks, tested), so the runner's check without the option is exact.
+        four tasks: tested for ``"paper"``, checked once for ``"new_order"``), so a check
+        without the option also holds for ``"new_order"`` there.
         """
         if transition != "hqp" or old == new:
             return None

@@ -92,10 +92,10 @@ i.e. the last level transitions too ("keep" → "arrive" at β = 0 or "leave" at
 "leave"/"arrive" → "pin"). ``"new_order"`` also pins the rows that would be full in C's
 last level in case (b) (a floating-point precaution of that construction: re-minimising
 such a row in the last level, whose only curvature in the free directions is ε, was
-measured before issue 15 to move u by 1e-6); ``"paper"`` keeps them full, as eq. (17) does, and its
-endpoints reproduce both stacks to 1e-8 in the tests (random conflicting stacks with
-inequalities, velocity and torque level, qpOASES). Every level but the last minimises its
-slack alone (plus the solver's tiny proximal term, see :mod:`.solvers`).
+measured before issue 15 to move u by 1e-6); ``"paper"`` keeps them full, as eq. (17)
+does, and its endpoints reproduce both stacks to 1e-8 in the tests (random conflicting
+stacks with inequalities, velocity and torque level, qpOASES). Every level but the last
+minimises its slack alone (plus the solver's tiny proximal term, see :mod:`.solvers`).
 :func:`endpoint_violation` checks E1/E2 on any construction.
 
 QP counts (k = 1-based level; the old stack, the new stack and C share the levels above
