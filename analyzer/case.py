@@ -33,7 +33,9 @@ on_failure             no         ``hold`` (default: keep the last good command)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import difflib
 import re
 import tomllib
 from collections.abc import Mapping
@@ -43,7 +45,7 @@ from typing import Any
 
 from analyzer.activation import PROFILES
 from analyzer.case_table import CaseTable
-from analyzer.errors import CaseError
+from analyzer.errors import CaseError, did_you_mean
 from analyzer.stack import Stack, as_stack
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -51,6 +53,8 @@ CASES_DIR = REPO_ROOT / "cases"
 LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
 FAILURE_POLICIES = ("hold", "stop")
+MAX_STEPS = 10**9
+"""Most control steps a case may have (duration / dt): 5.8 days of simulated time at 2 kHz."""
 
 _TOP_KEYS = {
     "name",
@@ -125,6 +129,87 @@ class Case:
         merged = {**dict(self.controller_options), **options}
         return dataclasses.replace(self, controller_options=merged)
 
+    def with_values(self, values: Mapping[str, Any]) -> Case:
+        """This case with dotted keys set in its raw table, re-read like a case file.
+
+        Keys (the grammar of ``analyzer sweep --set``): a top-level key (``dt``,
+        ``duration``, ``controller``, ``transition``, ...), a key inside a top-level table
+        (``controller_options.<option>``, ``initial.q``, ``log.tf_rate_hz``),
+        ``tasks.<task name>.<key>`` (the task chosen by its ``name``; deeper keys walk nested
+        tables: ``tasks.jl1.activation.buffer``), ``schedule.<i>.<key>`` (0-based entry)
+        and ``schedule.*.<key>`` (every entry after the first). Example::
+
+            case.with_values({"dt": 0.001, "tasks.ee.gain": 10.0})
+
+        The values are applied to a deep copy of :attr:`raw`, which is validated again by
+        :func:`parse_case` (the reader of case files), so the result logs the applied
+        values in its ``analyzer.case`` metadata. The name and the file are kept. Keys that
+        need the robot model (task keys, controller options) are checked when the case is
+        prepared (:func:`analyzer.simulation.prepare`).
+
+        Args:
+            values: dotted key -> TOML value (number, string, bool, list or table).
+
+        Returns:
+            A new, validated case; this one is left unchanged.
+
+        Raises:
+            CaseError: an unknown key (naming the closest existing names) or a value the
+                case reader refuses (naming the key path).
+        """
+        raw = copy.deepcopy(dict(self.raw))
+        for key, value in values.items():
+            _set_dotted(raw, key, value, self.file)
+        return parse_case(raw, self.file)
+
+
+def _closest(word: str, names: list[str]) -> str:
+    close = difflib.get_close_matches(word, names, n=3, cutoff=0.5)
+    return f"closest: {', '.join(close)}; " if close else ""
+
+
+def _set_dotted(raw: dict[str, Any], key: str, value: Any, file: Path | None) -> None:
+    """Set dotted ``key`` (grammar of :meth:`Case.with_values`) in ``raw`` in place."""
+    parts = key.split(".")
+    head = parts[0]
+    if not all(parts) or head not in _TOP_KEYS:
+        names = sorted(_TOP_KEYS)
+        raise CaseError(file, key, f"a case key ({_closest(head, names)}one of {names})", key)
+    if head == "tasks":
+        tasks = [t for t in raw.get("tasks", []) if isinstance(t, dict)]
+        names = [str(t.get("name")) for t in tasks]
+        if len(parts) < 3:
+            raise CaseError(file, key, "tasks.<task name>.<key>", key)
+        if parts[1] not in names:
+            raise CaseError(
+                file, key, f"the name of a task ({_closest(parts[1], names)}tasks: {names})", key
+            )
+        _set_nested(tasks[names.index(parts[1])], parts[2:], value, key, file)
+        return
+    if head == "schedule":
+        entries = raw.get("schedule", [])
+        n = len(entries) if isinstance(entries, list) else 0
+        if len(parts) < 3 or not (parts[1] == "*" or parts[1].isdigit()):
+            raise CaseError(file, key, "schedule.<i>.<key> or schedule.*.<key>", key)
+        chosen = range(1, n) if parts[1] == "*" else [int(parts[1])]
+        if not chosen or max(chosen) >= n or not all(isinstance(entries[i], dict) for i in chosen):
+            raise CaseError(file, key, f"an entry of the schedule (0 to {n - 1}; * = 1 on)", key)
+        for i in chosen:
+            _set_nested(entries[i], parts[2:], value, key, file)
+        return
+    _set_nested(raw, parts, value, key, file)
+
+
+def _set_nested(table: dict[str, Any], parts: list[str], value: Any, key: str, file) -> None:
+    """``table[parts[0]][parts[1]]... = value``, creating missing intermediate tables."""
+    for i, part in enumerate(parts[:-1]):
+        sub = table.setdefault(part, {})
+        if not isinstance(sub, dict):
+            path = ".".join(parts[: i + 1])
+            raise CaseError(file, key, f"{path} to be a table to set a key in", sub)
+        table = sub
+    table[parts[-1]] = copy.deepcopy(value)
+
 
 def resolve_case_path(name_or_path: str | Path) -> Path:
     """A case path, or a case name looked up in ``cases/`` (``planar_insertion_idv``).
@@ -133,12 +218,20 @@ def resolve_case_path(name_or_path: str | Path) -> Path:
         CaseError: no such file and no case of that name.
     """
     p = Path(name_or_path)
-    if p.is_file():
-        return p
-    for candidate in (CASES_DIR / p, CASES_DIR / f"{p}.toml"):
-        if candidate.is_file():
+    for candidate in (p, CASES_DIR / p, CASES_DIR / f"{p}.toml"):
+        if _is_file(candidate):
             return candidate
-    raise CaseError(p, "case", "an existing case file or the name of a case in cases/", str(p))
+    hint = did_you_mean(p.stem, (c.stem for c in list_cases()))
+    expected = "an existing case file or the name of a case in cases/ (see analyzer list)"
+    raise CaseError(p, "case", f"{expected}{f'; {hint}' if hint else ''}", str(p))
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, False also for names the OS refuses (too long, ...)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
 
 
 def list_cases() -> list[Path]:
@@ -157,6 +250,8 @@ def load_case(path: str | Path) -> Case:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CaseError(path, "<toml>", f"valid UTF-8 TOML ({exc})") from None
+    except OSError as exc:
+        raise CaseError(path, "<file>", f"a readable case file ({exc.strerror})") from None
     return parse_case(raw, path)
 
 
@@ -165,14 +260,17 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     top = CaseTable(raw, "", file)
     top.check_keys(_TOP_KEYS)
     name = top.string("name")
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name in {".", ".."}:
-        raise top.error("name", "a folder-safe name (letters, digits, _ . -)", name)
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,255}", name) or name in {".", ".."}:
+        raise top.error("name", "a folder-safe name (letters, digits, _ . -; <= 255)", name)
     level = top.string("level", LEVELS)
     duration = top.number("duration", positive=True)
     dt = top.number("dt", positive=True)
     if dt >= duration:
         raise top.error("dt", f"a control period smaller than duration = {duration}", dt)
-    if abs(duration / dt - round(duration / dt)) > 1e-6:
+    steps = duration / dt
+    if not steps <= MAX_STEPS:  # also catches inf (1e308 s / 5e-4 s): round() would raise
+        raise top.error("dt", f"at most {MAX_STEPS:.0e} steps (duration / dt)", dt)
+    if abs(steps - round(steps)) > 1e-6:
         raise top.error("dt", f"a period that divides duration = {duration} s", dt)
     default_integrator = "euler" if level == "velocity" else "semi_implicit_euler"
     profile = top.string("profile", PROFILES, default="cubic")
@@ -269,10 +367,12 @@ def _parse_schedule(
         for j, level in enumerate(stack):
             for n in level:
                 if n not in task_names:
+                    hint = did_you_mean(n, task_names)
                     raise CaseError(
                         file,
                         f"{key}.stack[{j}]",
-                        f"names of tasks defined in [[tasks]] ({sorted(task_names)})",
+                        f"names of tasks defined in [[tasks]] ({sorted(task_names)})"
+                        + (f" ({hint})" if hint else ""),
                         n,
                     )
                 if n in seen:
@@ -289,7 +389,7 @@ def _resolve_robot(robot: str, file: Path | None) -> Path:
         candidates.append(Path(file).parent / robot)
     candidates += [REPO_ROOT / robot, Path.cwd() / robot]
     for c in candidates:
-        if c.is_file():
+        if _is_file(c):
             return c.resolve()
     raise CaseError(
         file,

@@ -1,7 +1,9 @@
-"""Command line: ``analyzer run | reproduce | report | list | codegen``.
+"""Command line: ``analyzer run | reproduce | report | recover | list | tasks | codegen | sweep``.
 
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
+``analyzer reproduce`` exits with status 1 when a paper claim does not hold (after
+writing the report), so CI keeps the reproduction honest.
 """
 
 from __future__ import annotations
@@ -11,10 +13,18 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from analyzer.errors import AnalyzerError
+from analyzer.errors import AnalyzerError, RunInterrupted
+from analyzer.fileio import os_error_message
+
+if TYPE_CHECKING:
+    from analyzer.log import RunData
 
 DEFAULT_OUT = Path("results")
+LIST_HEADER = ("name", "level", "controller", "transition", "steps", "description")
+"""Columns of ``analyzer list``."""
+DEFAULT_SWEEP_OUT = DEFAULT_OUT / "sweeps"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -36,20 +46,74 @@ def _parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--jobs", type=int, default=None, help="worker processes (default: the number of cores)"
     )
+    rep.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="skip the runs at dt/2 (no continuity order: its claims are not measured)",
+    )
     _common_run_flags(rep)
 
     report = sub.add_parser("report", help="recompute metrics from MCAP logs")
     report.add_argument("mcaps", nargs="+", type=Path, help="run.mcap files")
     report.add_argument("--json", action="store_true", help="print the metrics as JSON")
 
+    rec = sub.add_parser(
+        "recover", help="rewrite a truncated run.mcap (killed run) as an indexed MCAP"
+    )
+    rec.add_argument("source", type=Path, help="the truncated MCAP file")
+    rec.add_argument("target", type=Path, help="the indexed MCAP file to write")
+
     sub.add_parser("list", help="list the shipped cases")
 
-    cg = sub.add_parser(
+    sw = sub.add_parser(
+        "sweep",
+        help="run a case over a grid of values (process pool or Dask cluster)",
+        description="Run every combination of a grid of case values. Exit 0: every row ok; "
+        "1: some row is an error; 2: a bad sweep (nothing is run).",
+    )
+    sw.add_argument(
+        "case_or_sweep",
+        metavar="CASE_OR_SWEEP_FILE",
+        help="a case (name or path) or a sweep file (sweeps/)",
+    )
+    sw.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="swept dotted key (dt, tasks.<task>.gain, schedule.1.duration, ...) and its "
+        "values (TOML literals, bare words are strings); adds to or overrides the file's grid",
+    )
+    sw.add_argument(
+        "--out", type=Path, default=DEFAULT_SWEEP_OUT, metavar="DIR", help="output root"
+    )
+    engine = sw.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="pool workers (default: cores)"
+    )
+    engine.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler tcp://HOST:PORT"
+    )
+    sw.add_argument("--resume", action="store_true", help="run only missing or failed rows")
+    sw.add_argument("--no-logs", action="store_true", help="keep metrics.json, not run.mcap")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+
+    tasks = sub.add_parser(
+        "tasks", help="task reference: every task type with its keys, defaults, units, levels"
+    )
+    tasks.add_argument(
+        "--markdown", action="store_true", help="print the README's Markdown table instead"
+    )
+
+    # `analyzer codegen ...` is handed to codegen_main's own parser by main() before this
+    # parser runs (so that `analyzer codegen --help` is that parser's help); this entry
+    # only lists it in `analyzer --help`.
+    sub.add_parser(
         "codegen",
         help="export C code of a robot model (ROBOT or URDF) or of a case's controller step",
         add_help=False,
     )
-    cg.add_argument("args", nargs=argparse.REMAINDER)
     return p
 
 
@@ -65,14 +129,25 @@ def _common_run_flags(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``analyzer`` console script."""
-    args = _parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["codegen"]:  # its own parser: `codegen -h` prints that help, exit 0
+        args = argparse.Namespace(command="codegen", args=argv[1:])
+    else:
+        args = _parser().parse_args(argv)
     try:
         return _dispatch(args)
+    except RunInterrupted as exc:
+        print(
+            f"analyzer: {exc}; the log and metrics.json of the steps that ran are written "
+            '(metrics "complete": false)',
+            file=sys.stderr,
+        )
+        return exc.exit_code
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:  # e.g. --out is a file, a folder is not writable
-        print(f"analyzer: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # e.g. --out is a file, a folder is not writable, a full disk
+        print(f"analyzer: error: {os_error_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(
@@ -84,24 +159,36 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "list":
         return _cmd_list()
+    if args.command == "tasks":
+        from analyzer.tasks.reference import render_markdown, render_text
+
+        print(render_markdown() if args.markdown else render_text(), end="")
+        return 0
     if args.command == "run":
         return _cmd_run(args.cases, args)
     if args.command == "reproduce":
         from analyzer.reproduce import reproduce
 
-        reproduce(
+        result = reproduce(
             args.out,
             cases=args.cases,
             codegen=not args.no_codegen,
             figures=not args.no_figures,
             progress=not args.quiet,
             jobs=args.jobs,
+            refine=not args.no_refine,
         )
-        return 0
+        for failure in result.failures:
+            print(f"analyzer: claim does not hold: {failure}", file=sys.stderr)
+        return 1 if result.failures else 0
     if args.command == "report":
         return _cmd_report(args.mcaps, as_json=args.json)
+    if args.command == "recover":
+        return _cmd_recover(args.source, args.target)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
     if args.command == "codegen":
-        from analyzer.codegen import codegen_main
+        from analyzer.export import codegen_main
 
         return codegen_main(list(args.args))
     raise AssertionError(args.command)
@@ -109,13 +196,16 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 def _cmd_list() -> int:
     from analyzer.case import list_cases, load_case
+    from analyzer.report.tables import text_table
 
+    rows = []
     for path in list_cases():
         try:
-            case = load_case(path)
-            print(f"{case.name:<34} {case.level:<12} {case.controller:<18} {case.description}")
+            c = load_case(path)
+            rows.append([c.name, c.level, c.controller, c.transition, str(c.steps), c.description])
         except AnalyzerError as exc:
-            print(f"{path.stem:<34} INVALID: {exc}")
+            rows.append([path.stem, "-", "-", "-", "-", f"INVALID: {exc}"])
+    print(text_table(LIST_HEADER, rows), end="")
     return 0
 
 
@@ -128,6 +218,11 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
     cases = [load_case(n) for n in names]
     check_unique_names(cases)
     setups = [prepare(c, codegen=not args.no_codegen) for c in cases]
+    from analyzer.tasks import task_notes
+
+    for setup in setups:
+        for note in task_notes(setup.tasks):
+            print(f"{setup.case.name}: {note}", file=sys.stderr)
     for setup in setups:
         res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
         print(
@@ -136,6 +231,40 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         )
         print(format_metrics_summary(dict(res.metrics or {})))
     return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from analyzer.errors import CaseError
+    from analyzer.sweep import load_spec, parse_set, run_sweep
+
+    if args.jobs is not None and args.jobs < 1:
+        raise CaseError(None, "--jobs", "a number of workers >= 1", args.jobs)
+    spec = load_spec(args.case_or_sweep, [parse_set(s) for s in args.sets])
+    result = run_sweep(
+        spec,
+        args.out,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        logs=not args.no_logs,
+        progress=not args.quiet,
+    )
+    if result.interrupted:
+        print(
+            f"analyzer: interrupted: {len(result.rows)} finished rows in "
+            f"{result.sweep_dir / 'sweep.csv'} (--resume runs the rest)",
+            file=sys.stderr,
+        )
+        return result.exit_code
+    if not args.quiet:
+        errors = [r for r in result.rows if r.get("status") != "ok"]
+        print(
+            f"{spec.name}: {result.ran} runs in {result.wall_time_s:.1f} s"
+            f" ({result.kept} kept), {len(errors)} errors -> {result.sweep_dir}"
+        )
+        for r in errors:
+            print(f"  {r['run']}: {r['error']}")
+    return result.exit_code
 
 
 def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
@@ -149,7 +278,12 @@ def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
             raise AnalyzerError(f"{path}: expected an existing run.mcap file")
         run = read_run(path)
         if run.steps == 0:
-            raise AnalyzerError(f"{path}: expected at least one complete logged step, found none")
+            cut = "" if run.complete else " (the file is truncated before its first whole chunk)"
+            raise AnalyzerError(
+                f"{path}: expected at least one complete logged step, found none{cut}"
+            )
+        if not run.complete:
+            print(truncation_warning(run), file=sys.stderr)
         name = str(run.case.get("name", path.parent.name))
         metrics[name if name not in metrics else str(path)] = run_metrics(run)
     if as_json:
@@ -158,6 +292,30 @@ def _cmd_report(mcaps: Sequence[Path], *, as_json: bool) -> int:
         print(format_metrics_summary(next(iter(metrics.values()))))
     else:
         print(compare_table(metrics))
+    return 0
+
+
+def truncation_warning(run: RunData) -> str:
+    """The one-line warning of ``analyzer report`` on a log without summary or index."""
+    return (
+        f"analyzer: warning: {run.path} is truncated (no summary or index: the run was "
+        f"killed): {run.steps} complete steps recovered, up to t = {run.t[-1]:.6g} s; "
+        f"'analyzer recover {run.path} OUT.mcap' writes an indexed copy"
+    )
+
+
+def _cmd_recover(source: Path, target: Path) -> int:
+    from analyzer.log import read_run
+    from analyzer.log.recover import recover
+
+    rec = recover(source, target)
+    steps = read_run(rec.target).steps
+    state = "complete" if rec.complete else f"truncated, reading stopped at {rec.stopped}"
+    print(
+        f"{rec.target}: {rec.message_count} messages ({steps} complete steps), "
+        f"{len(rec.metadata)} metadata, {len(rec.attachments)} attachments "
+        f"recovered from {rec.source} ({state})"
+    )
     return 0
 
 

@@ -90,3 +90,56 @@ def test_run_then_report_side_by_side(tmp_path):
 def test_report_on_missing_file_is_a_clear_error(tmp_path):
     res = analyzer("report", str(tmp_path / "nope.mcap"))
     assert res.returncode == 2 and "nope.mcap" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_list_has_a_header_and_one_row_per_case():
+    lines = analyzer("list").stdout.splitlines()
+    assert lines[0].split() == ["name", "level", "controller", "transition", "steps", "description"]
+    assert set(lines[1].replace(" ", "")) == {"-"}
+    rows = {line.split()[0]: line.split() for line in lines[2:]}
+    assert set(rows) == {p.stem for p in (ROOT / "cases").glob("*.toml")}
+    assert rows["planar_insertion_idv"][1:5] == ["velocity", "idv", "idv", "20000"]
+
+
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_codegen_help_exits_0_like_every_subcommand(flag):
+    res = analyzer("codegen", flag)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("usage: analyzer codegen")
+    assert "--out" in res.stdout and "ROBOT_OR_URDF_OR_CASE" in res.stdout
+
+
+def test_codegen_without_arguments_is_a_usage_error():
+    res = analyzer("codegen")
+    assert res.returncode == 2
+    assert "required" in res.stderr and "ROBOT_OR_URDF_OR_CASE" in res.stderr
+
+
+ORDER_CRITERION = 'criterion = { op = ">=", value = 0.8, why = "J halves with dt: continuous" }'
+CLOSEST_CRITERION = 'criterion = { op = "<", value = 0.001 }'
+
+
+@pytest.mark.parametrize(
+    ("order_criterion", "rc"),
+    [
+        ('criterion = { op = ">=", value = 0.8 }', 0),  # continuous IDV: holds
+        ('criterion = { op = "<", value = 0.3 }', 1),  # "it jumps": does not hold
+    ],
+)
+def test_reproduce_exit_status_judges_the_claims(tmp_path, order_criterion, rc):
+    path = write_case(
+        tmp_path,
+        "tiny_idv",
+        **{
+            ORDER_CRITERION: order_criterion,
+            CLOSEST_CRITERION: 'criterion = { op = "<", value = 10.0 }',  # not converged yet
+        },
+    )
+    out = tmp_path / "out"
+    res = analyzer("reproduce", "--cases", str(path), "--out", str(out), "--quiet", "--jobs", "1")
+    assert res.returncode == rc, res.stderr
+    report = (out / "tiny_idv" / ".." / "REPORT.md").read_text()  # written in both cases
+    assert "| tiny_idv | continuity of the command" in report
+    assert ("**does not hold**" in report) == (rc == 1)
+    assert ("claim does not hold: tiny_idv: continuity of the command" in res.stderr) == (rc == 1)
+    assert not list(out.glob("refined-*")), "the runs at dt/2 leave no folder behind"

@@ -210,7 +210,27 @@ def test_priority_violation_only_where_fully_active():
 def test_priority_violation_without_truncated_residuals():
     tasks = {"ee": series(np.ones(K), residual=np.ones(K), truncated=np.full(K, np.nan))}
     pv = compute_metrics(make_run(ramp(), tasks=tasks))["priority_violation"]["ee"]
-    assert pv == {"max": None, "mean": None, "steps": 0}
+    assert pv["max"] is None and pv["mean"] is None and pv["steps"] == 0
+    assert pv["reason"].startswith("no truncated-cascade residual logged")
+
+
+def test_priority_violation_says_why_it_is_null():
+    t = times()
+    res = np.zeros(K)
+    level = np.zeros(K, dtype=int)
+    tasks = {
+        "weak": series(0.048 * np.sin(np.pi * t / t[-1]), residual=res),  # peaks at 0.048
+        "out": series(np.ones(K), level=-1, residual=res),
+        "during": series(np.where((t >= 1.0) & (t <= 1.3), 1.0, 0.5), level=level, residual=res),
+        "ok": series(np.ones(K), residual=res),
+    }
+    run = make_run(ramp(), tasks=tasks, schedule=stack_change(1.0, 0.3))
+    pv = compute_metrics(run)["priority_violation"]
+    assert pv["weak"]["reason"] == "never fully active (max activation 0.048)"
+    assert pv["out"]["reason"] == "never in the stack"
+    assert pv["during"]["reason"] == "fully active only during schedule events"
+    in_event = (t >= 1.0 - 1e-9) & (t <= 1.3 + 1e-9)
+    assert "reason" not in pv["ok"] and pv["ok"]["steps"] == K - int(in_event.sum())
 
 
 def test_timing_statistics_of_uniform_integers():
@@ -254,3 +274,43 @@ def test_empty_run():
     m = compute_metrics(run)
     assert m["steps"] == 0 and m["continuity"]["max_command_jump"] is None
     json.dumps(m, allow_nan=False)
+
+
+def test_step_time_with_a_transition_over_without():
+    step_time = np.full(K, 1e-4)
+    step_time[100:151] = 3e-4  # t in [1.0, 1.5]: the event itself, not its margin
+    step_time[0] = 5e-2  # a warm-up step moves a mean, not the median
+    run = make_run(ramp(), schedule=stack_change(1.0, 0.5), step_time=step_time)
+    tr = compute_metrics(run)["timing"]["transition"]
+    assert (tr["steps_in"], tr["steps_out"]) == (51, K - 51)
+    assert tr["median_in_s"] == pytest.approx(3e-4) and tr["median_out_s"] == pytest.approx(1e-4)
+    assert tr["ratio"] == pytest.approx(3.0) and tr["reason"] is None
+    short = compute_metrics(make_run(ramp(), schedule=stack_change(1.0, 0.05)))["timing"]
+    assert short["transition"]["ratio"] is None  # 6 steps in transition
+    assert "6 steps in transition" in short["transition"]["reason"]
+    assert compute_metrics(make_run(ramp()))["timing"]["transition"]["steps_in"] == 0
+
+
+def test_schedule_events_carry_stacks_and_qp_counts_in_progress():
+    qp = np.ones(K, dtype=int)
+    qp[100:106] = 3  # t in [1.0, 1.05], the transition
+    qp[106:130] = 2  # after it, inside the margin: not in progress
+    run = make_run(ramp(), schedule=stack_change(1.0, 0.05), qp=qp)
+    (ev,) = compute_metrics(run)["schedule_events"]
+    assert ev["kind"] == "insertion" and ev["old"] == [["ee"]] and ev["new"] == [["ee"], ["post"]]
+    assert (ev["qp_count_min"], ev["qp_count_max"]) == (3, 3)
+    (abrupt,) = compute_metrics(make_run(ramp(), schedule=stack_change(1.0, 0.0), qp=qp))[
+        "schedule_events"
+    ]
+    assert (abrupt["qp_count_min"], abrupt["qp_count_max"]) == (3, 3)  # the step at t alone
+
+
+def test_first_calls_are_kept_out_of_the_timing_statistics():
+    from analyzer.metrics.timing import timing_metrics
+
+    times = np.array([0.015, 1e-4, 2e-4, 0.012, 1e-4])
+    first = np.array([True, False, False, True, False])
+    stats = timing_metrics(times, np.zeros(5, int), first)
+    assert stats["max_s"] == pytest.approx(2e-4) and stats["median_s"] == pytest.approx(1e-4)
+    assert stats["first_calls"] == 2 and stats["first_call_max_s"] == pytest.approx(0.015)
+    assert timing_metrics(times, np.zeros(5, int))["max_s"] == pytest.approx(0.015)

@@ -30,7 +30,8 @@ from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS
 from analyzer.stack import Stack, as_stack
 
 _LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
-_SCAN_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
+RECORD_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
+"""What the ``mcap`` readers raise on an incomplete or corrupt record (a truncated file)."""
 
 
 class LoggedEvent(NamedTuple):
@@ -89,6 +90,10 @@ class RunData:
             else the case's ``level``; ``""`` when unknown).
         complete: False when the file had no valid index (read by a best-effort scan).
         attachments: names of the attachments (the URDF).
+        first_call: (K,) bool, True where the controller built a plan (its one-off
+            initialisation call; kept out of the timing statistics); None: not logged.
+        joint_names: names of the nq joints in the order of q (the ``joint_names`` key of
+            the ``analyzer.case`` metadata), empty when the log does not record them.
     """
 
     path: Path
@@ -108,6 +113,8 @@ class RunData:
     control_level: str = ""
     complete: bool = True
     attachments: tuple[str, ...] = field(default_factory=tuple)
+    joint_names: tuple[str, ...] = ()
+    first_call: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -141,7 +148,7 @@ def _indexed(path: Path) -> _Records | None:
         reader = make_reader(f)
         try:
             summary = reader.get_summary()
-        except _SCAN_ERRORS:
+        except RECORD_ERRORS:
             return None
         if summary is None or not summary.chunk_indexes:
             return None
@@ -168,7 +175,7 @@ def _scan(path: Path) -> _Records:
                 record = next(records)
             except StopIteration:
                 break
-            except _SCAN_ERRORS:
+            except RECORD_ERRORS:
                 break
             if isinstance(record, Channel):
                 channels[record.id] = record.topic
@@ -278,6 +285,7 @@ def read_run(path: Path) -> RunData:
         step_time_s=_scalars(s["step_time_s"] for s in solver),
         qp_count=np.array([int(s["qp_count"]) for s in solver], dtype=int),
         found=np.array([bool(s["found"]) for s in solver], dtype=bool),
+        first_call=np.array([bool(s.get("first_call", False)) for s in solver], dtype=bool),
         status=[str(s["status"]) for s in solver],
         tasks=_task_series([m["tasks"] for m in tasks]),
         stacks=[as_stack(m["stack"]) for m in tasks],
@@ -287,4 +295,14 @@ def read_run(path: Path) -> RunData:
         control_level=str(level),
         complete=rec.complete,
         attachments=tuple(rec.attachments),
+        joint_names=logged_joint_names(case),
     )
+
+
+def logged_joint_names(case: dict[str, Any]) -> tuple[str, ...]:
+    """The ``joint_names`` of the ``analyzer.case`` metadata; () when absent or not a list of
+    strings (logs written before the key existed)."""
+    names = case.get("joint_names")
+    if isinstance(names, list) and all(isinstance(n, str) for n in names):
+        return tuple(names)
+    return ()

@@ -403,7 +403,7 @@ def tasks_schema() -> Schema:
 
 def solver_schema() -> Schema:
     """``analyzer.SolverStats``: timing and status of one controller step."""
-    return _required(
+    schema = _required(
         _obj(
             "analyzer.SolverStats",
             "Timing and status of one controller step",
@@ -414,9 +414,16 @@ def solver_schema() -> Schema:
                 "qp_count": {"type": "integer", "minimum": 0, "description": "QPs solved"},
                 "status": _str("Solver status"),
                 "found": _bool("False when the step failed"),
+                "first_call": _bool(
+                    "True when the controller built a plan at this step (one-off "
+                    "initialisation, kept out of the timing statistics)"
+                ),
             },
         )
     )
+    # optional: logs written before it existed have no first_call
+    schema["required"] = [k for k in schema["required"] if k != "first_call"]
+    return schema
 
 
 @dataclass(frozen=True)

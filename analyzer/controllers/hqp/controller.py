@@ -98,7 +98,7 @@ class HQPController:
             ``fused``: one MX Function per plan of the step's numbers, called through its
             buffer, every QP's status read each step. ``step``: :meth:`step` works as
             ``fused``; a case run (:mod:`analyzer.simulation`) instead evaluates the task
-            model and the plan as ONE Function per plan (:class:`analyzer.step.
+            model and the plan as ONE Function per plan (:class:`analyzer.simulation.step.
             StepRunner`, statuses read only when a QP fails). ``reference``: each level
             QP called from Python, the readable path the others are tested against.
         fused: bool alias of ``mode`` (``fused = false`` is ``mode = "reference"``).
@@ -291,12 +291,17 @@ class HQPController:
             raise ValueError("step input: the torque level needs mass_matrix and bias")
         return np.asarray(inp.mass_matrix, float), np.asarray(inp.bias, float)
 
+    @property
+    def plans_built(self) -> int:
+        """Plans (compiled cascades, or the error of an unsupported one) built so far."""
+        return len(self._plans)
+
     def plan(self, inp: StepInput) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
         """The compiled plan this step solves and its weights (in ``plan.weights`` order):
         β clipped to [0, 1] and the activation h of every partial state-driven task.
 
         Returns the UnsupportedTransitionError (and no weights) when no construction exists.
-        Used by :meth:`step` and by :mod:`analyzer.step` to build the one-Function step.
+        Used by :meth:`step` and by :mod:`analyzer.simulation.step` to build the one-Function step.
         """
         compiled = self._compiled(inp)
         if isinstance(compiled, UnsupportedTransitionError):
