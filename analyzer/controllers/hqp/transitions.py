@@ -16,11 +16,49 @@ pin        A ((1 − β) u*_old(β) + β u*_new(β))   pinned to u*_old       pi
 u*_old(β) / u*_new(β) are the two reference cascades (the paper's q*_{12i} / q*_{21i}):
 the old stack with its leaving rows scaled by (1 − β) and the new stack with its arriving
 rows scaled by β (no offsets, as eq. (14)–(15)); they equal u*_old at β = 0 and u*_new at
-β = 1. C is written in the new order, the removed tasks placed as high as their old order
-allows (eq. (13) puts the replaced task above the replacing one). Inserted tasks arrive,
-removed tasks leave; a kept task that rises over a task that was above it (or splits
-upwards out of its level) arrives, one that only sinks leaves (paper-style: both tasks of
-a swap get β-scaled bounds and an offset from the other order, eq. (17)); the others keep.
+β = 1. Inserted tasks arrive, removed tasks leave, and the others keep, unless the event
+reorders them (a swap, a non-consecutive swap, a cyclic reorder, several at once). Two
+constructions of C exist for those, ``controller_options.swap``:
+
+* ``"paper"`` (default, Kim eq. (13), (17)): C keeps the **old** level order, removed tasks
+  in their old levels; inserted tasks are placed as low as the new order allows (right
+  above their first inferior that is full at β = 1), so that a replaced task stays above
+  the replacing one (eq. (13)). A kept task that *sinks* (some task that was below it, or
+  an old mate, ends above it) leaves; one that only *rises* arrives. For the swap
+  T1 ≺ T2 → T2 ≺ T1 this is eq. (17) exactly: T1 (leave) in the earlier QP with bounds
+  (1 − β) b1 + β J1 q*_{21i}, then T2 (arrive) with β b2 + (1 − β) J2 q*_{12i}.
+* ``"new_order"`` (the construction before issue 15): the same roles mirrored (a task that
+  rises arrives, one that only sinks leaves) and C in the **new** level order, removed
+  tasks placed as high as their old order allows. Same bounds as eq. (17) for a swap, but
+  solved with T2 first, which moves the middle of a swap (not its ends); kept as an
+  option for comparison (scripts/swap_constructions.py runs both on the shipped swap
+  cases, results/swap_constructions/SWAP.md).
+
+Both give the same plans, up to the order of the blocks inside a level, for every event
+that does not reorder kept tasks (insertions, removals, replacements; tested over every
+event of up to three tasks), and both are exact at β = 0 and β = 1 for every event of up
+to four tasks (22350 pairs of stacks; tested for ``"paper"``, checked once for
+``"new_order"``).
+
+Paper decisions (where Kim 2019 Sec. III leaves the general case open):
+
+* one progress β for all moved tasks: β1 = 1 − β for the task that leaves its place, β2 = β
+  for the one that takes it (Fig. 3 uses two monotone profiles; we use one profile and its
+  complement, which meet the paper's endpoint values β1 = 0, β2 = 1 at the end).
+* eq. (17) offsets T1 by q*_{21i} and T2 by q*_{12i}, q*_{12i} the old order with T1 scaled
+  by β1 and q*_{21i} the new order with T2 scaled by β2, taken as written. Levels below the
+  pair are part of both references (the two-task formula has none).
+* the paper's last QP minimises ‖w‖ alone; ours adds the damping ε ‖D u + e − t‖²
+  (:mod:`.plan`). When an endpoint stack's last level is pinned in C (a swap of the last
+  two levels: at β = 0 T2 is pinned to q*_{12i}, at β = 1 T1 to q*_{21i}), the damping
+  targets that endpoint's reference, t = (1 − β) (D u*_old + e) + β (D u*_new + e);
+  this makes eq. (17)'s last QP unique and exact at both ends (E2 (b) below).
+* non-consecutive swaps, cyclic reorders and simultaneous events follow the same principle
+  (old order kept, moved tasks blended towards the other order's β-scaled reference). A
+  task that both rises and sinks (T3 in T1 ≺ T3 ≺ T2 → T2 ≺ T3 ≺ T1) leaves: in the old
+  order it sits above a task (T2) that must be solved before it at β = 1, so it can only
+  be pinned there. A rising task with an old mate that is full at β = 0 is kept (a pinned
+  row next to a full mate would not reproduce the old stack, E1).
 
 Endpoint lemma (why β = 0 gives u*_old and β = 1 gives u*_new exactly). Let S be the stack
 of the endpoint, and call a row *pinned* when its bounds are ``A u*_S`` (a one-sided row
@@ -31,8 +69,9 @@ Suppose that at this endpoint
       pinned in X's level), and each S-level mate of X full in X's level or pinned in an
       earlier one; every row of C that is not an S task is pinned;
   E2. either (a) the last level L of S is full in C's last level and C damps towards 0 as
-      S does, or (b) no task of L is full anywhere, no row of C's last level is full, and
-      C damps towards the reference, ``t = D u*_S + e`` ("prox").
+      S does, or (b) no task of L is full anywhere, and C damps towards the reference,
+      ``t = D u*_S + e`` ("prox"); C's last level may then hold full rows (E1 makes them
+      the tasks, or some of the tasks, of one pure level j of S).
 
 Then the solution of C is u*_S. Proof by induction over C's levels: the feasible set of a
 level of C is contained in the one S's level of the same task sees (E1: all of its
@@ -40,21 +79,24 @@ S-superiors are constrained at least as tightly, by their S-slacks or by pins), 
 contains u*_S (pins are satisfied by u*_S). A pure level's least slack is unique, so over
 the subset it is attained at u*_S and equals S's; pinned rows have slack 0 at u*_S. At the
 last level, in case (a) u*_S minimises ``‖w_L‖² + ε‖D u + e‖²`` over a superset and is
-feasible, hence optimal, and unique by strict convexity; in case (b) all rows have slack 0
-at u*_S and so has the prox term, so u*_S is the unique minimiser. □
+feasible, hence optimal, and unique by strict convexity. In case (b) every term is
+minimal at u*_S: pinned rows and the prox term are 0 there; the full rows' slack is, over
+the feasible set F of C's last level, at least S's least slack of level j (F is contained
+in the set S's level j sees, the pinned mates' slacks are fixed on F), which u*_S attains;
+so u*_S is a minimiser, unique because ε‖D (u − u*_S)‖² is strictly convex (D = I or M). □
 
 The damping of S's last level is what makes E2 necessary: that slack is damped, not least,
-so L may not be solved in a pure level of C. When the roles would leave L full in a pure
-level, L's tasks are pinned at that endpoint, i.e. the last level transitions too
-("keep" → "arrive" at β = 0 or "leave" at β = 1, "leave"/"arrive" → "pin"), and so are
-the rows that would be full in C's last level. The latter is not needed in exact
-arithmetic (a full row of a pure S-level has its least slack at u*_S) but it is in
-floating point: re-minimising such a row in the last level, whose only curvature in the
-free directions is ε, moves u by (upstream solver error) / ε, measured 1e-6 with the
-default ε. Every level but the last minimises its slack alone (plus the solver's tiny
-proximal term, see :mod:`.solvers`). :func:`endpoint_violation` checks E1/E2 on any
-construction; every pair of distinct stacks over up to four tasks (any grouping into
-levels, 22052 events) passes the check with the rule below.
+so L may not be solved in a pure level of C (nor as a full row of a prox-damped level).
+When the roles would leave L full in a pure level, L's tasks are pinned at that endpoint,
+i.e. the last level transitions too ("keep" → "arrive" at β = 0 or "leave" at β = 1,
+"leave"/"arrive" → "pin"). ``"new_order"`` also pins the rows that would be full in C's
+last level in case (b) (a floating-point precaution of that construction: re-minimising
+such a row in the last level, whose only curvature in the free directions is ε, was
+measured before issue 15 to move u by 1e-6); ``"paper"`` keeps them full, as eq. (17)
+does, and its endpoints reproduce both stacks to 1e-8 in the tests (random conflicting
+stacks with inequalities, velocity and torque level, qpOASES). Every level but the last
+minimises its slack alone (plus the solver's tiny proximal term, see :mod:`.solvers`).
+:func:`endpoint_violation` checks E1/E2 on any construction.
 
 QP counts (k = 1-based level; the old stack, the new stack and C share the levels above
 the first changed one, which are solved once):
@@ -72,12 +114,10 @@ the first changed one, which are solved once):
   endpoint is off; this costs N − k QPs more than the formula. Eq. (16) is garbled (both
   offsets read q*_{ki}); as in eq. (13) we offset the removed task by the new-stack
   reference and the inserted task by the old-stack one.
-* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks). The
-  paper's eq. (17) keeps the old order (T1 leaving above T2 arriving); with the damped last
-  level that order violates E2 at β = 1 when the two are the last levels (T2 full in C's
-  last level, the new stack's last task T1 pinned above it), the new order does not. For a
-  swap of the last two levels the sinking task is C's last level, so E2 pins it at both
-  endpoints: its rows follow the interpolated reference, A ((1 − β) u*_old + β u*_new).
+* swap of levels k and k + 1 of n: 3n − 2k + 2, the paper's count (6 for two tasks), in
+  both constructions: the prefix k − 1, then n − k + 1 levels each for q*_{12i}, q*_{21i}
+  and C. For a swap of the last two levels both references also serve as the damping
+  target of C (E2 (b) at both ends).
 * non-consecutive swaps, cyclic reorders and several simultaneous events use the same
   rule; the count is |prefix| + |old below it| + |new below it| + |C below it|, without
   the references that no row and no damping target uses.
@@ -86,9 +126,10 @@ the first changed one, which are solved once):
   equality task X that value is fixed at X's own level of the reference, so the engine
   stops a reference after the deepest such level (:func:`.cascade.solved_levels`): a
   swap of equality levels k, k + 1 of n then costs n + 4 (7 instead of 9 for k = 1 of
-  n = 3; unchanged for the last two levels, whose sinking task is pinned towards both
-  references as a damping target). Insertions and replacements are unchanged (the
-  offset task is not in the reference it is offset by).
+  n = 3; unchanged for the last two levels, whose references are damping targets), in
+  both constructions (the moved tasks sit at level k + 1 of the reference they are offset
+  by). Insertions and replacements are unchanged (the offset task is not in the reference
+  it is offset by).
 
 State-driven activations (joint-limit buffer, distance, manipulability) act on tasks that
 stay in the stack. A task T with 0 < h < 1 is inserted with weight h relative to the same
@@ -131,6 +172,10 @@ FINAL = "final"
 KEEP, ARRIVE, LEAVE, PIN = "keep", "arrive", "leave", "pin"
 FULL_AT_START = frozenset({KEEP, LEAVE})
 FULL_AT_END = frozenset({KEEP, ARRIVE})
+PAPER, NEW_ORDER = "paper", "new_order"
+SWAPS = (PAPER, NEW_ORDER)
+"""Values of ``controller_options.swap``: C in the old level order (Kim eq. (17), default) or
+in the new one (the construction before issue 15)."""
 
 
 class UnsupportedTransitionError(ValueError):
@@ -156,14 +201,19 @@ def _sign(x: int) -> int:
 # --------------------------------------------------------------------------- roles
 
 
-def schedule_roles(old: Stack, new: Stack) -> dict[str, str]:
+def schedule_roles(old: Stack, new: Stack, swap: str = PAPER) -> dict[str, str]:
     """Role of every task of old ∪ new before the last-level rule (see module docstring).
 
     A kept task *rises* if some kept task that was strictly above it is now at or below its
     level, or a mate of its old level is now strictly below it; it *sinks* in the mirrored
-    case. Rising tasks arrive; tasks that only sink leave, unless their new level also holds
-    a task that is full at β = 1 (a pinned row next to a full mate of the same level would
-    not reproduce the new stack, see E1), in which case they are kept.
+    case. Inserted tasks arrive, removed tasks leave.
+
+    ``swap = "paper"`` (C in the old order): sinking tasks leave; tasks that only rise
+    arrive, unless their old level also holds a task that is full at β = 0 (a pinned row
+    next to a full mate of the same level would not reproduce the old stack, see E1), in
+    which case they are kept. ``swap = "new_order"`` (C in the new order), the mirror image:
+    rising tasks arrive; tasks that only sink leave, unless their new level also holds a
+    task that is full at β = 1, in which case they are kept.
     """
     lo, ln = level_of(old), level_of(new)
     kept = [t for t in stack_tasks(new) if t in lo]
@@ -184,52 +234,83 @@ def schedule_roles(old: Stack, new: Stack) -> dict[str, str]:
 
     roles = {t: ARRIVE for t in stack_tasks(new) if t not in lo}
     roles.update({t: LEAVE for t in stack_tasks(old) if t not in ln})
+    if swap == NEW_ORDER:
+        for t in kept:
+            roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
+        for level in new:
+            if any(roles[t] != LEAVE for t in level):
+                roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
+        return roles
     for t in kept:
-        roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
-    for level in new:
-        if any(roles[t] != LEAVE for t in level):
-            roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
+        roles[t] = LEAVE if sinks(t) else ARRIVE if rises(t) else KEEP
+    for level in old:
+        if any(roles[t] != ARRIVE for t in level):
+            roles.update({t: KEEP for t in level if roles[t] == ARRIVE and t in ln})
     return roles
 
 
-def final_layout(old: Stack, new: Stack, roles: Mapping[str, str]) -> list[list[str]]:
-    """Levels of the final cascade C: the new stack's levels plus the removed tasks.
+def final_layout(
+    old: Stack, new: Stack, roles: Mapping[str, str], swap: str = PAPER
+) -> list[list[str]]:
+    """Levels of the final cascade C (``swap``: ``"paper"`` old order, ``"new_order"`` new).
 
-    A removed task joins the level of its old mates that are full at β = 0 (they share one
-    new level, else one of them would rise); without such mates the removed tasks of one old
-    level form their own level, placed right below the last level holding a task that was
-    above them (or an old mate), as high as the old order allows (Kim eq. (13) puts the
-    replaced task above the replacing one).
+    ``"paper"`` (Kim eq. (13), (17)): the old stack's levels, removed tasks included, plus the
+    inserted tasks. An inserted task joins the level of its new mates that are full at β = 1
+    when they share one level of C; otherwise the inserted tasks of one new level form their
+    own level, placed right above the first level holding a task that is below them in the
+    new stack and full at β = 1, i.e. as low as the new order allows (eq. (13) puts the
+    replaced task above the replacing one). Paper decision: the paper places only the two
+    tasks of eq. (11)/(13)/(17); this placement is the one that keeps eq. (13) for
+    replacements at any level and leaves the old stack's levels untouched.
+
+    ``"new_order"``: the new stack's levels plus the removed tasks, mirrored: a removed task
+    joins the level of its old mates that are full at β = 0 (they share one new level, else
+    one of them would rise); without such mates the removed tasks of one old level form their
+    own level, placed right below the last level holding a task that was above them (or an
+    old mate), as high as the old order allows.
 
     Raises:
-        UnsupportedTransitionError: a removed task cannot be placed between its old superiors
-            and its old inferiors that are full at β = 0.
+        UnsupportedTransitionError: a moved-in task cannot be placed between its superiors
+            and its inferiors that are full at the endpoint where it is full.
     """
-    lo, ln = level_of(old), level_of(new)
-    levels = [list(level) for level in new]
-    for j, old_level in enumerate(old):
-        removed = [t for t in old_level if t not in ln]
-        if not removed:
+    if swap == NEW_ORDER:
+        return _merged_layout(new, old, roles, FULL_AT_START, high=True)
+    return _merged_layout(old, new, roles, FULL_AT_END, high=False)
+
+
+def _merged_layout(
+    base: Stack, other: Stack, roles: Mapping[str, str], full: frozenset[str], *, high: bool
+) -> list[list[str]]:
+    """``base``'s levels plus the tasks of ``other`` that ``base`` lacks (see final_layout).
+
+    ``full``: the roles that are full at ``other``'s endpoint; ``high``: place a group of
+    missing tasks as high as ``other``'s order allows (else as low).
+    """
+    rank_base, rank = level_of(base), level_of(other)
+    levels = [list(level) for level in base]
+    for j, other_level in enumerate(other):
+        missing = [t for t in other_level if t not in rank_base]
+        if not missing:
             continue
-        mates = {t for t in old_level if t in ln and roles[t] in FULL_AT_START}
+        mates = {t for t in other_level if t in rank_base and roles[t] in full}
         where = {i for i, level in enumerate(levels) for t in level if t in mates}
         if len(where) == 1:
-            levels[where.pop()].extend(removed)
+            levels[where.pop()].extend(missing)
             continue
-        above = [i for i, level in enumerate(levels) for t in level if lo.get(t, j + 1) <= j]
+        above = [i for i, level in enumerate(levels) for t in level if rank.get(t, j + 1) <= j]
         below = [
             i
             for i, level in enumerate(levels)
             for t in level
-            if lo.get(t, -1) > j and roles[t] in FULL_AT_START
+            if rank.get(t, -1) > j and roles[t] in full
         ]
-        position = max(above, default=-1) + 1
-        if below and min(below) < position:
+        first, last = min(below, default=len(levels)), max(above, default=-1) + 1
+        if first < last:
             raise UnsupportedTransitionError(
-                f"removed task(s) {removed} cannot be placed below their old superiors "
-                "and above their old inferiors in the new order"
+                f"task(s) {missing} cannot be placed below their superiors and above their "
+                "full inferiors"
             )
-        levels.insert(position, removed)
+        levels.insert(last if high else first, missing)
     return levels
 
 
@@ -238,15 +319,21 @@ def _level_index(levels: list[list[str]]) -> dict[str, int]:
 
 
 def last_level_rule(
-    old: Stack, new: Stack, levels: list[list[str]], roles: dict[str, str]
+    old: Stack,
+    new: Stack,
+    levels: list[list[str]],
+    roles: dict[str, str],
+    swap: str = PAPER,
 ) -> tuple[bool, bool]:
     """Apply E2 (module docstring) in place to ``roles``; return (zero target at β = 0, at 1).
 
     At each endpoint, either the last level of that endpoint's stack is full in C's last
-    level (target: damping towards 0, as in the plain cascade), or it is pinned, and then
-    every task that would be full in C's last level at that endpoint is pinned too (target:
-    prox towards the reference). A full task of the stack's last level anywhere else is
+    level (target: damping towards 0, as in the plain cascade), or it is pinned (target: prox
+    towards the reference, E2 (b)). A full task of the stack's last level anywhere else is
     pinned at that endpoint ("keep" -> "arrive"/"leave", "leave"/"arrive" -> "pin").
+    ``swap = "new_order"`` also pins, in case (b), every task that would be full in C's last
+    level at that endpoint (the construction before issue 15, see the module docstring);
+    ``"paper"`` leaves them full, as eq. (17) does.
     """
     where = _level_index(levels)
     last = len(levels) - 1
@@ -260,7 +347,8 @@ def last_level_rule(
             and all(where[t] < last for t in tail if roles[t] not in full)
         ):
             return True
-        for t in [*full_tail, *levels[last]]:
+        bottom = levels[last] if swap == NEW_ORDER else []
+        for t in [*full_tail, *bottom]:
             if roles[t] in full:
                 roles[t] = pin_as[roles[t]]
         return False
@@ -308,6 +396,7 @@ class Schedule:
         layout_roles: the roles the layout was computed with (before that rule).
         layout: levels (task names) of the final cascade C.
         cascades: the cascades, references first, C (named ``final``) last.
+        swap: the construction, ``"paper"`` or ``"new_order"`` (:data:`SWAPS`).
     """
 
     old: Stack
@@ -316,18 +405,36 @@ class Schedule:
     layout_roles: Mapping[str, str]
     layout: tuple[tuple[str, ...], ...]
     cascades: tuple[CascadeSpec, ...]
+    swap: str = PAPER
 
 
-def schedule_construction(old: Stack, new: Stack) -> Schedule:
+def check_swap(swap: str) -> str:
+    """``swap`` if it names a construction of :data:`SWAPS`.
+
+    Raises:
+        ValueError: naming the option ``swap`` and the allowed values.
+    """
+    if swap not in SWAPS:
+        raise ValueError(f"option 'swap': expected one of {sorted(SWAPS)}, got {swap!r}")
+    return swap
+
+
+def schedule_construction(old: Stack, new: Stack, swap: str = PAPER) -> Schedule:
     """Roles, layout and cascades of the event ``old -> new`` (see module docstring).
+
+    Args:
+        old, new: the stacks of the event.
+        swap: ``"paper"`` (C in the old order, Kim eq. (17)) or ``"new_order"``.
 
     Raises:
         UnsupportedTransitionError: no construction satisfying E1/E2 was found.
+        ValueError: ``swap`` is not one of :data:`SWAPS`.
     """
-    layout_roles = schedule_roles(old, new)
-    layout = final_layout(old, new, layout_roles)
+    check_swap(swap)
+    layout_roles = schedule_roles(old, new, swap)
+    layout = final_layout(old, new, layout_roles, swap)
     roles = dict(layout_roles)
-    zero_start, zero_end = last_level_rule(old, new, layout, roles)
+    zero_start, zero_end = last_level_rule(old, new, layout, roles, swap)
     target: list[Offset] = []
     if not zero_start:
         target.append((complement(BETA), OLD))
@@ -341,7 +448,7 @@ def schedule_construction(old: Stack, new: Stack) -> Schedule:
         if side in refs
     ]
     schedule = Schedule(
-        old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final)
+        old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final), swap
     )
     for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
         reason = endpoint_violation(final, stack, {BETA: beta}, ref)
@@ -414,8 +521,7 @@ def endpoint_violation(
         if any(where[t] != last for t in tail_full):
             return "the stack's last level is solved in a pure (undamped) level"
         return None if toward_zero else "damping target is not the plain one"
-    if any(state[b.task] == "full" for b in cascade.levels[-1]):
-        return "the last level holds full rows while damping towards the reference"
+    # E2 (b): full rows of C's last level are tasks of one pure level of the stack (E1 above)
     return None if toward_exact else "damping target is not the reference solution"
 
 
@@ -485,7 +591,7 @@ def _layouts(
     """Level layouts of the old reference, new reference and C with ``present`` tasks."""
     roles = {**schedule.layout_roles, **{t: KEEP for t in present}}
     old_q, new_q = _restrict(old, set(schedule.roles) | present), _restrict(new, roles)
-    layout = final_layout(old_q, new_q, roles)
+    layout = final_layout(old_q, new_q, roles, schedule.swap)
     base = set(schedule.roles)
     if [[t for t in level if t in base] for level in layout if set(level) & base] != [
         list(level) for level in schedule.layout
@@ -501,6 +607,7 @@ def build_plan(
     in_transition: bool,
     partial: Iterable[str] = (),
     state_full: Iterable[str] = (),
+    swap: str = PAPER,
 ) -> Plan:
     """The plan of one step.
 
@@ -511,6 +618,8 @@ def build_plan(
         partial: state-driven tasks of both stacks with 0 < h < 1.
         state_full: state-driven tasks of both stacks with h = 1 (inserted on top of the
             event's construction during an event, plain rows otherwise).
+        swap: the event's construction, ``"paper"`` (C in the old level order, Kim eq.
+            (17), the default) or ``"new_order"`` (see the module docstring).
 
     Returns:
         The plan; the weight vector order is ``beta`` (if in transition) then one
@@ -518,7 +627,9 @@ def build_plan(
 
     Raises:
         UnsupportedTransitionError: the event or the activations have no exact construction here.
+        ValueError: ``swap`` is not one of :data:`SWAPS`.
     """
+    check_swap(swap)
     partial = frozenset(partial)
     state_full = frozenset(
         t for t in state_full if in_transition and _in_place(t, old, new)
@@ -530,12 +641,12 @@ def build_plan(
     base_old = _restrict(old, set(stack_tasks(old)) - outer)
     base_new = _restrict(new, set(stack_tasks(new)) - outer)
     if in_transition and base_old != base_new:
-        schedule = schedule_construction(base_old, base_new)
+        schedule = schedule_construction(base_old, base_new, swap)
     else:
         roles = {t: KEEP for t in stack_tasks(base_new)}
         layout = tuple(base_new)
         cascades = (plain_cascade(FINAL, base_new),)
-        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades)
+        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades, swap)
         old = new
     cascades: list[CascadeSpec] = []
     for size in range(len(partial) + 1):
@@ -581,11 +692,15 @@ __all__ = [
     "BETA",
     "FINAL",
     "NEW",
+    "NEW_ORDER",
     "OLD",
+    "PAPER",
+    "SWAPS",
     "Schedule",
     "UnsupportedTransitionError",
     "activation_weight",
     "build_plan",
+    "check_swap",
     "endpoint_violation",
     "final_layout",
     "last_level_rule",
