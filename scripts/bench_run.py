@@ -1,6 +1,7 @@
 """Benchmark of the whole run loop: per-step cost of `analyzer run`, memory, reproduction.
 
     python scripts/bench_run.py [--out results/BENCH_RUN.md] [--quick] [--long]
+                                [--before-python PATH]
 
 Rows (all measured in this one run, side by side):
 
@@ -16,7 +17,9 @@ Rows (all measured in this one run, side by side):
   the growth per step and the extrapolation to 1 200 000 steps (10 min at 2 kHz);
   ``--long`` also runs the 1 200 000-step case;
 * **reproduction**: wall time of ``analyzer reproduce --no-refine`` (every case at its own
-  dt, figures included: the work the recorded run before the rewrite did).
+  dt, figures included: the work the recorded run before the rewrite did); with
+  ``--before-python`` also ``analyzer reproduce`` of the code before the rewrite, run by
+  that interpreter (a venv with a checkout of commit 1000cd7 installed), side by side.
 
 The goals (issue 10) are checked in a table at the end.
 """
@@ -36,6 +39,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 ANALYZER = [sys.executable, "-m", "analyzer.cli"]
+BEFORE_COMMIT = "1000cd7"  # the last commit before the run-loop rewrite
 KIM_CASES = ("joint_limit_hqp", "obstacle_hqp", "singularity_hqp", "swap_three_tasks_hqp")
 PLANAR_CASES = ("planar_insertion_abrupt", "planar_insertion_idv", "planar_insertion_hqp")
 # `analyzer reproduce` of the code before the rewrite (commit 5d72380), on this machine
@@ -132,7 +136,7 @@ def run_case(path: Path, out: Path) -> dict:
     return {"wall_s": wall, "steps": steps, "us_per_step": 1e6 * wall / steps, "rss_mib": rss}
 
 
-def _measured(args: list[str]) -> tuple[float, float, str]:
+def _measured(args: list[str], python: str = sys.executable) -> tuple[float, float, str]:
     """Wall time in s, peak RSS in MiB and stdout of ``analyzer ARGS``.
 
     The analyzer runs as the only child of a small wrapper process, so the wrapper's
@@ -149,7 +153,10 @@ def _measured(args: list[str]) -> tuple[float, float, str]:
         "print(f'@@ {wall} {rss} {p.returncode}')\n"
     )
     p = subprocess.run(
-        [sys.executable, "-c", code, *ANALYZER, *args], capture_output=True, text=True, cwd=ROOT
+        [sys.executable, "-c", code, python, "-m", "analyzer.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT if python == sys.executable else Path(python).resolve().parents[2],
     )
     wall, rss, rc = p.stdout.strip().splitlines()[-1].split()[1:]
     if int(rc) not in (0, 1):  # 1: `reproduce` judged a claim not holding (still timed)
@@ -162,6 +169,11 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "BENCH_RUN.md")
     parser.add_argument("--quick", action="store_true", help="fewer cases, no reproduce")
     parser.add_argument("--long", action="store_true", help="also the 1 200 000-step run")
+    parser.add_argument(
+        "--before-python",
+        default=None,
+        help=f"interpreter of a venv holding the code before the rewrite ({BEFORE_COMMIT})",
+    )
     args = parser.parse_args()
     lines = ["# Run-loop benchmark (python scripts/bench_run.py)", ""]
     with tempfile.TemporaryDirectory() as tmp:
@@ -223,7 +235,15 @@ def main() -> int:
                 f"| 1 200 000 steps, measured ({long['wall_s']:.0f} s) | {long['rss_mib']:.0f} |"
             )
         reproduce_s = None
+        before_s, before_label = REPRODUCE_BEFORE_S, "recorded before the rewrite, same day"
         if not args.quick:
+            if args.before_python:  # the old code, side by side (it has no refinement runs)
+                wall_b, _, out_b = _measured(
+                    ["reproduce", "--out", str(tmp / "before"), "--quiet"], args.before_python
+                )
+                m = re.search(r"in ([\d.]+) s", out_b)
+                before_s = float(m.group(1)) if m else wall_b
+                before_label = f"commit {BEFORE_COMMIT}, this run (wall {wall_b:.1f} s)"
             wall, _, stdout = _measured(
                 ["reproduce", "--out", str(tmp / "rep"), "--quiet", "--no-refine"]
             )
@@ -231,10 +251,10 @@ def main() -> int:
             reproduce_s = float(m.group(1)) if m else wall
             lines += [
                 "",
-                "| reproduction | s |",
+                "| reproduction (294 014 steps, figures) | s |",
                 "|---|---|",
-                f"| `analyzer reproduce` before the rewrite (recorded) | {REPRODUCE_BEFORE_S:.1f} |",  # noqa: E501
-                f"| `analyzer reproduce` now (own count; wall {wall:.1f} s) | {reproduce_s:.1f} |",
+                f"| `analyzer reproduce` before the rewrite ({before_label}) | {before_s:.1f} |",
+                f"| `analyzer reproduce --no-refine` now (wall {wall:.1f} s) | {reproduce_s:.1f} |",
             ]
     worst = max(ratios.items(), key=lambda kv: kv[1])
     kim_ratios = {k: v for k, v in ratios.items() if k[0] in KIM_CASES}
@@ -257,7 +277,7 @@ def main() -> int:
         f"{'yes' if swap['rss_mib'] <= GOALS['swap_peak_mib'] else 'no'} |",
     ]
     if reproduce_s:
-        speedup = REPRODUCE_BEFORE_S / reproduce_s
+        speedup = before_s / reproduce_s
         lines.append(
             f"| `analyzer reproduce` speed-up | ≥ {GOALS['reproduce_speedup']}x | {speedup:.2f}x | "
             f"{'yes' if speedup >= GOALS['reproduce_speedup'] else 'no'} |"
