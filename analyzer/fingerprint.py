@@ -22,6 +22,8 @@ import numpy as np
 SAMPLES = 100
 # metric keys that hold wall-clock measurements or the machine, never compared
 TIMING_KEYS = ("timing", "time_s", "wall", "environment", "provenance")
+# metrics of another run (the refinement at dt/2 that `analyzer reproduce` adds)
+SECOND_RUN = "continuity.refinement"
 
 
 def flatten(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -48,9 +50,10 @@ def _comparable_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
     Claims are interpretations declared in the case files (their wording, quantities and
     criteria change with the report); what they measure are functions of the recorded
     arrays, which the fingerprint samples, and of the other metrics, which it compares.
+    ``continuity.refinement`` holds numbers of a second run (at dt/2), not of this one.
     """
     flat = flatten({k: v for k, v in metrics.items() if k != "paper_claims"})
-    return {k: v for k, v in flat.items() if not _is_timing(k)}
+    return {k: v for k, v in flat.items() if not _is_timing(k) and not k.startswith(SECOND_RUN)}
 
 
 def fingerprint(run: Any, metrics: Mapping[str, Any], samples: int = SAMPLES) -> dict[str, Any]:
