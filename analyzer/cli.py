@@ -224,6 +224,9 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         for note in task_notes(setup.tasks):
             print(f"{setup.case.name}: {note}", file=sys.stderr)
     for setup in setups:
+        folder = Path(args.out) / setup.case.name
+        if (folder / "run.mcap").exists() or (folder / "metrics.json").exists():
+            print(f"{setup.case.name}: replacing the previous run in {folder}", file=sys.stderr)
         res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
         print(
             f"{setup.case.name}: {res.steps} steps in {res.wall_time_s:.1f} s "

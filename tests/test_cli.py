@@ -150,3 +150,11 @@ def test_stdout_carries_no_qpoases_banner(tmp_path):
     assert res.returncode == 0, res.stderr
     assert "qpOASES" not in res.stdout and "qpOASES" not in res.stderr
     assert res.stdout.startswith("joint_limit_hqp: ")
+
+
+def test_a_run_into_an_existing_folder_says_it_replaces_it(tmp_path):
+    first = analyzer("run", "joint_limit_hqp", "--quiet", "--no-figures", "--out", str(tmp_path))
+    assert first.returncode == 0 and "replacing" not in first.stderr
+    again = analyzer("run", "joint_limit_hqp", "--quiet", "--no-figures", "--out", str(tmp_path))
+    assert again.returncode == 0
+    assert f"replacing the previous run in {tmp_path / 'joint_limit_hqp'}" in again.stderr
