@@ -246,6 +246,8 @@ class RunLogger:
         last_sanitised: field paths of the last :meth:`step` whose non-finite values were
             written as null (empty when the step was clean).
         steps: number of steps logged.
+        environment: the ``analyzer.environment`` record written (set on entry when not
+            given).
     """
 
     def __init__(
@@ -266,7 +268,7 @@ class RunLogger:
             raise ValueError(f"tf_rate_hz: expected a positive rate in Hz, got {tf_rate_hz!r}")
         self.path = Path(path)
         self._case = dict(case)
-        self._environment = environment
+        self.environment = None if environment is None else dict(environment)
         self._urdf_path = None if urdf_path is None else Path(urdf_path)
         self._links = tuple(link_names)
         self._link_poses = link_poses
@@ -316,7 +318,9 @@ class RunLogger:
             w.write_metadata(
                 CASE_METADATA, {str(k): metadata_value(v) for k, v in self._case.items()}
             )
-            env = environment_info() if self._environment is None else self._environment
+            if self.environment is None:
+                self.environment = {str(k): str(v) for k, v in environment_info().items()}
+            env = self.environment
             w.write_metadata(ENVIRONMENT_METADATA, {str(k): str(v) for k, v in env.items()})
             if urdf is not None:
                 w.attach(

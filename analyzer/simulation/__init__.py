@@ -18,6 +18,7 @@ Rooms of the run, in the order data flows:
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -54,8 +55,6 @@ def run_metrics(run: Any) -> dict[str, Any]:
 
 def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult:
     """Metrics (and, for a run folder, metrics.json and figures) of a finished run."""
-    from dataclasses import replace
-
     metrics = run_metrics(result.run)
     metrics["wall_time_s"] = result.wall_time_s
     metrics["log_time_s"] = result.log_time_s
@@ -136,8 +135,6 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
 
 def _logged(result: RunResult, logger: Any) -> RunResult:
     """``result`` with the logger's total time (finishing the file included)."""
-    from dataclasses import replace
-
     return replace(result, log_time_s=float(logger.log_time_s))
 
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from analyzer.controllers import StepInput, StepResult
 from analyzer.errors import AnalyzerError, RunInterrupted
-from analyzer.log.reader import LoggedEvent
+from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE
 from analyzer.simulation.integrators import integrate
 from analyzer.simulation.record import RunRecord
@@ -557,9 +557,11 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
             flush(record.k)
             bar.close()
     meta = {
-        k_: _decoded(metadata_value(v)) for k_, v in case_metadata(case, model.joint_names).items()
+        k_: decode_metadata_value(metadata_value(v))
+        for k_, v in case_metadata(case, model.joint_names).items()
     }
-    environment = run_environment(case)
+    # the log's record when there is a log (computed once per run: git, versions)
+    environment = run_environment(case) if log is None else dict(log.environment or {})
     result = RunResult(
         case.name,
         None if log is None else log.path.parent,
@@ -582,12 +584,6 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
         interrupted.result = result
         raise interrupted
     return result
-
-
-def _decoded(value: str) -> Any:
-    from analyzer.log.reader import decode_metadata_value
-
-    return decode_metadata_value(value)
 
 
 _ENVIRONMENT: dict[str, str] = {}
