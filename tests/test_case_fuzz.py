@@ -98,17 +98,18 @@ PLAUSIBLE = {  # per top-level key, values a case could have (0-2 keys are then 
         {"q": st.lists(st.floats(-3.0, 3.0), min_size=1, max_size=7)},
     ),
     "tasks": st.just([{"name": "ee"}, {"name": "p"}]),
-    "schedule": st.lists(
+    "schedule": st.lists(  # increasing times from 0, each stack a permutation of a subset
         st.fixed_dictionaries(
             {
-                "t": st.sampled_from([0.0, 0.1, 0.2, 0.3]),
-                "stack": st.lists(st.lists(st.sampled_from(["ee", "p"]), min_size=1, max_size=1)),
+                "stack": st.permutations(["ee", "p"]).flatmap(
+                    lambda names: st.integers(1, 2).map(lambda n: [[name] for name in names[:n]])
+                )
             },
             optional={"duration": st.sampled_from([0.0, 0.05, 0.1]), "profile": st.just("cubic")},
         ),
         min_size=1,
         max_size=3,
-    ),
+    ).map(lambda entries: [{"t": 0.3 * i, **entry} for i, entry in enumerate(entries)]),
 }
 
 
