@@ -34,12 +34,14 @@ class SolverSeries:
         step_time_s: (K,) wall time of each controller step in s.
         found: (K,) False where the step failed (the fallback command was applied).
         status: the solver status text of each step.
+        qp_retries: (K,) cold retries of each step after a failed (hot-started) solve.
     """
 
     qp_count: np.ndarray
     step_time_s: np.ndarray
     found: np.ndarray
     status: list[str]
+    qp_retries: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,9 +92,10 @@ class Run:
 
     @property
     def solver(self) -> SolverSeries:
-        """QP counts, step times, success flags and statuses per step."""
+        """QP counts, step times, success flags, statuses and cold retries per step."""
         d = self.data
-        return SolverSeries(d.qp_count, d.step_time_s, d.found, d.status)
+        retries = np.zeros(d.steps, int) if d.qp_retries is None else d.qp_retries
+        return SolverSeries(d.qp_count, d.step_time_s, d.found, d.status, retries)
 
     @property
     def events(self) -> list[Any]:
@@ -103,7 +106,7 @@ class Run:
         """The run as a pandas DataFrame, one row per step, indexed by ``t``.
 
         Columns: ``q[i]``, ``dq[i]``, ``command[i]`` per joint, ``qp_count``,
-        ``step_time_s``, ``found``, ``status``, and per task ``<task>.value[i]``,
+        ``step_time_s``, ``found``, ``status``, ``qp_retries``, and per task ``<task>.value[i]``,
         ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
         ``<task>.residual``, ``<task>.truncated_residual``.
 
@@ -123,7 +126,13 @@ class Run:
             arr = getattr(d, key)
             cols.update({f"{key}[{i}]": arr[:, i] for i in range(arr.shape[1])})
         s = self.solver
-        cols.update(qp_count=s.qp_count, step_time_s=s.step_time_s, found=s.found, status=s.status)
+        cols.update(
+            qp_count=s.qp_count,
+            step_time_s=s.step_time_s,
+            found=s.found,
+            status=s.status,
+            qp_retries=s.qp_retries,
+        )
         for name, task in d.tasks.items():
             for key in ("value", "target", "error"):
                 arr = getattr(task, key)

@@ -110,10 +110,47 @@ def test_a_solve_forced_to_fail_is_reported_with_the_plugin_status(plugin, optio
             tasks,
             stack,
         )
-        assert not result.found
+        assert not result.found and result.retries == (plugin == "qpoases")  # cold, failed too
         assert re.fullmatch(rf"{plugin}: .+ at level \d+ \(cascade '\w+'\)", result.status)
         statuses.add(result.status)
     assert len(statuses) == 1  # same status read from the conic in both execution paths
+
+
+@pytest.mark.parametrize("mode", ["reference", "fused"])
+def test_a_failed_qpoases_step_is_retried_cold_and_the_copy_replaces_the_plan(
+    recovering_cold_start, mode
+):
+    nq, tasks, stack = _random_cascade(1)
+    reference = _scipy_cascade(tasks, stack, nq)
+    controller = HQPController(
+        nq=nq,
+        level="velocity",
+        transition="hqp",
+        solver_options={"nWSR": 1},
+        mode=mode,
+        regularization=EPS,
+    )
+    first = _step(controller, tasks, stack)
+    assert first.found and first.retries == 1
+    assert re.fullmatch(
+        r"qpoases: .+ at level \d+ \(cascade '\w+'\)", first.extras["hot_start_status"]
+    )
+    np.testing.assert_allclose(first.command, reference, atol=1e-6)
+    second = _step(controller, tasks, stack)  # the cold copy, now hot, solves on its own
+    assert second.found and second.retries == 0
+    np.testing.assert_allclose(second.command, reference, atol=1e-6)
+    assert controller.plans_built == 2  # the plan and its cold copy
+
+
+@pytest.mark.parametrize("plugin", ["qrqp", "daqp"])
+def test_solvers_without_hot_starts_are_not_retried(plugin):
+    nq, tasks, stack = _random_cascade(1)
+    options = {"qrqp": {"max_iter": 1}, "daqp": {"daqp": {"iter_limit": 1}}}[plugin]
+    controller = HQPController(
+        nq=nq, level="velocity", transition="hqp", solver=plugin, solver_options=options
+    )
+    result = _step(controller, tasks, stack)
+    assert not result.found and result.retries == 0 and controller.plans_built == 1
 
 
 def _fused_function(plugin: str) -> tuple[ca.Function, list[np.ndarray]]:

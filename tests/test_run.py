@@ -231,3 +231,39 @@ def test_steps_that_build_a_plan_are_flagged_as_first_calls(tmp_path):
     assert first[0] == 0 and 1 < first.size <= 4  # k = 0 and the transition's plans
     assert all(run.t[k] >= case.schedule[1].t - 1e-9 for k in first[1:])
     assert run.metrics["timing"]["first_calls"] == first.size
+
+
+def test_a_failed_hot_start_is_retried_cold_logged_and_counted(recovering_cold_start, tmp_path):
+    from analyzer.log import read_run
+    from analyzer.metrics import compute_metrics
+
+    case = short_case(
+        "joint_limit_hqp", duration=0.05, controller_options={"solver_options": {"nWSR": 1}}
+    )
+    res = run_case(case, tmp_path, progress=False, figures=False)
+    solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
+    retried = [m["t"] for m in solver if m["qp_retries"]]
+    assert retried and all(m["found"] for m in solver)  # every first attempt failed
+    assert res.metrics["failed_steps"]["count"] == 0
+    assert res.metrics["qp_retries"] == {
+        "count": len(retried),
+        "recovered": len(retried),
+        "t": retried,
+    }
+    # one retry per plan met: the cold copy replaces the failed plan for the later steps
+    assert retried == [m["t"] for m in solver if m["first_call"]]
+    warnings = [m["message"] for _, m in messages(res.mcap)["/analyzer/events"] if m["level"] == 3]
+    assert len(warnings) == len(retried) and all("retried cold: solved" in w for w in warnings)
+    assert compute_metrics(read_run(res.mcap))["qp_retries"] == res.metrics["qp_retries"]
+
+
+@pytest.mark.parametrize("name", ["singularity_hqp", "singularity_abrupt"])
+def test_singularity_cases_run_on_qpoases_without_a_failed_step(name):
+    """The shipped singularity cases on qpOASES: a hot start fails near the singularity
+    (before t = 1 s in both) and its cold retry solves the step (Kim 2019 Sec. V-B)."""
+    case = short_case(name, duration=1.2)
+    assert case.controller_options["solver"] == "qpoases"
+    metrics = run_case(case, None, progress=False, figures=False).metrics
+    assert metrics["failed_steps"]["count"] == 0
+    assert metrics["qp_retries"]["count"] >= 1
+    assert metrics["qp_retries"]["recovered"] == metrics["qp_retries"]["count"]

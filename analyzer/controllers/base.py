@@ -108,6 +108,8 @@ class StepResult:
             of the cascade truncated at that level (used for the priority-violation
             metric); empty when the controller cannot provide it.
         extras: anything else worth logging (per-level slacks, iteration counts, ...).
+        retries: times the step was solved again from a cold start after a failed
+            (hot-started) solve; ``found`` and ``status`` are those of the last attempt.
     """
 
     command: np.ndarray
@@ -116,6 +118,7 @@ class StepResult:
     qp_count: int = 0
     level_commands: tuple[np.ndarray, ...] = ()
     extras: Mapping[str, Any] = field(default_factory=dict)
+    retries: int = 0
 
 
 class Controller(Protocol):

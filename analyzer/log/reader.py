@@ -92,6 +92,8 @@ class RunData:
         attachments: names of the attachments (the URDF).
         first_call: (K,) bool, True where the controller built a plan (its one-off
             initialisation call; kept out of the timing statistics); None: not logged.
+        qp_retries: (K,) int, cold retries of each step after a failed solve (0 in logs
+            written before they were logged); None: not known.
         joint_names: names of the nq joints in the order of q (the ``joint_names`` key of
             the ``analyzer.case`` metadata), empty when the log does not record them.
     """
@@ -115,6 +117,7 @@ class RunData:
     attachments: tuple[str, ...] = field(default_factory=tuple)
     joint_names: tuple[str, ...] = ()
     first_call: np.ndarray | None = None
+    qp_retries: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -286,6 +289,7 @@ def read_run(path: Path) -> RunData:
         qp_count=np.array([int(s["qp_count"]) for s in solver], dtype=int),
         found=np.array([bool(s["found"]) for s in solver], dtype=bool),
         first_call=np.array([bool(s.get("first_call", False)) for s in solver], dtype=bool),
+        qp_retries=np.array([int(s.get("qp_retries", 0)) for s in solver], dtype=int),
         status=[str(s["status"]) for s in solver],
         tasks=_task_series([m["tasks"] for m in tasks]),
         stacks=[as_stack(m["stack"]) for m in tasks],

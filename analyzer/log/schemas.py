@@ -418,11 +418,16 @@ def solver_schema() -> Schema:
                     "True when the controller built a plan at this step (one-off "
                     "initialisation, kept out of the timing statistics)"
                 ),
+                "qp_retries": {
+                    "type": "integer",
+                    "minimum": 0,
+                    "description": "Cold retries after a failed (hot-started) solve",
+                },
             },
         )
     )
-    # optional: logs written before it existed have no first_call
-    schema["required"] = [k for k in schema["required"] if k != "first_call"]
+    # optional: logs written before they existed have neither
+    schema["required"] = [k for k in schema["required"] if k not in ("first_call", "qp_retries")]
     return schema
 
 

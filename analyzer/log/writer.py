@@ -405,6 +405,7 @@ class RunLogger:
         status: str,
         found: bool,
         first_call: bool = False,
+        qp_retries: int = 0,
     ) -> bool:
         """Log one control step (state, tasks, solver, and /tf when due).
 
@@ -420,6 +421,7 @@ class RunLogger:
             status: solver status.
             found: False when the step failed.
             first_call: True when the controller built a plan in this step.
+            qp_retries: cold retries of the step after a failed solve.
 
         Returns:
             False when a non-finite number had to be written as null (see
@@ -446,6 +448,7 @@ class RunLogger:
             str(status),
             bool(found),
             bool(first_call),
+            int(qp_retries),
         )
         bad: list[str] = []
         for key, msg in messages:
@@ -493,6 +496,7 @@ class RunLogger:
                 record.status[k],
                 bool(record.found[k]),
                 bool(record.first_call[k]),
+                int(record.qp_retries[k]),
             ):
                 self._log(key, dumps(msg, option=opt), ns)
             self._write_tf(ns, record.q[k])
@@ -543,6 +547,7 @@ def step_messages(
     status: str,
     found: bool,
     first_call: bool = False,
+    qp_retries: int = 0,
 ) -> tuple[tuple[str, dict[str, Any]], ...]:
     """The ``state``, ``tasks`` and ``solver`` messages of one step (schemas in
     :mod:`analyzer.log.schemas`); arrays may be numpy (encoded by orjson or :func:`encode`)."""
@@ -563,6 +568,7 @@ def step_messages(
                 "status": status,
                 "found": found,
                 "first_call": first_call,
+                "qp_retries": qp_retries,
             },
         ),
     )

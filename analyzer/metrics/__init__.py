@@ -16,7 +16,7 @@ from analyzer.metrics.continuity import (
     event_windows,
     schedule_events,
 )
-from analyzer.metrics.failures import failed_steps
+from analyzer.metrics.failures import failed_steps, qp_retries
 from analyzer.metrics.priority import priority_violation, schedule_in_progress
 from analyzer.metrics.refinement import continuity_order, refinement_orders
 from analyzer.metrics.timing import schedule_qp_counts, timing_metrics, transition_timing
@@ -29,7 +29,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         run: an :class:`analyzer.log.RunData`.
 
     Returns:
-        ``name, control_level, steps, duration_s, failed_steps, continuity,
+        ``name, control_level, steps, duration_s, failed_steps, qp_retries, continuity,
         priority_violation, timing`` (with ``timing.transition``: step time with a
         transition in progress over without) and ``schedule_events`` (stacks and QP
         counts of each schedule event). ``continuity.refinement`` (the step refinement
@@ -47,6 +47,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         "steps": int(run.steps),
         "duration_s": float(t[-1] - t[0]) if run.steps else 0.0,
         "failed_steps": failed_steps(t, run.found),
+        "qp_retries": qp_retries(t, getattr(run, "qp_retries", None), run.found),
         "continuity": continuity_metrics(t, run.command, run.qp_count, windows),
         "priority_violation": priority_violation(run.tasks, in_event),
         "timing": timing,
@@ -64,6 +65,7 @@ __all__ = [
     "event_windows",
     "failed_steps",
     "priority_violation",
+    "qp_retries",
     "refinement_orders",
     "schedule_events",
     "schedule_qp_counts",

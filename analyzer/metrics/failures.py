@@ -23,3 +23,25 @@ def failed_steps(t: np.ndarray, found: np.ndarray) -> dict[str, Any]:
     """
     bad = ~np.asarray(found, dtype=bool)
     return {"count": int(bad.sum()), "t": [float(x) for x in np.asarray(t, dtype=float)[bad]]}
+
+
+def qp_retries(t: np.ndarray, retries: np.ndarray | None, found: np.ndarray) -> dict[str, Any]:
+    """Steps solved once more from a cold start after a failed (hot-started) solve.
+
+    A retried step that then succeeded is not a failed step (:func:`failed_steps`); one
+    that failed again is both.
+
+    Args:
+        t: (K,) step times in s.
+        retries: (K,) cold retries per step; None (not logged) counts as none.
+        found: (K,) bool, the outcome after the retries.
+
+    Returns:
+        ``{"count": retried steps, "recovered": those that then succeeded, "t": [s, ...]}``.
+    """
+    retried = np.zeros(np.shape(t), bool) if retries is None else np.asarray(retries) > 0
+    return {
+        "count": int(retried.sum()),
+        "recovered": int((retried & np.asarray(found, dtype=bool)).sum()),
+        "t": [float(x) for x in np.asarray(t, dtype=float)[retried]],
+    }

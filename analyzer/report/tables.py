@@ -84,6 +84,13 @@ def _max_jump(m: Mapping[str, Any]) -> str:
     return MISSING if j is None else f"{j:.4g} at {t:.4g} s"
 
 
+def _retries(m: Mapping[str, Any]) -> str:
+    count, recovered = _get(m, "qp_retries", "count"), _get(m, "qp_retries", "recovered")
+    if not count:
+        return format_number(count, "d")  # 0, or missing in metrics written before them
+    return f"{count} ({recovered} recovered)"
+
+
 def _events(m: Mapping[str, Any]) -> str:
     events = _get(m, "continuity", "events")
     if events is None:
@@ -95,6 +102,7 @@ def _events(m: Mapping[str, Any]) -> str:
 ROWS: list[tuple[str, Callable[[Mapping[str, Any]], str]]] = [
     ("steps", lambda m: format_number(_get(m, "steps"), "d")),
     ("failed steps", lambda m: format_number(_get(m, "failed_steps", "count"), "d")),
+    ("cold QP retries", _retries),
     ("events", _events),
     ("jump ratio", _ratio),
     ("max command jump", _max_jump),

@@ -532,7 +532,12 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 if ok and not finite:  # flag it in the log too, not only here
                     ok, status = False, "non-finite task value (logged as null)"
                 first = k == 0 or plans_built(runner or ctrl) > built
-                record.store_solver(k, step_time, int(res.qp_count), status, ok, first)
+                retries = int(res.retries)
+                record.store_solver(k, step_time, int(res.qp_count), status, ok, first, retries)
+                if retries:
+                    hot = res.extras.get("hot_start_status", "a failed solve")
+                    outcome = "solved" if ok else "failed again"
+                    event(t, f"step {k}: {hot}; retried cold: {outcome}", "WARNING", "solver")
                 if not ok or not finite:
                     failed += 1
                     why = status if not ok else "non-finite value in the log (replaced by null)"

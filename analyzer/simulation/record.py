@@ -58,6 +58,7 @@ class RunRecord:
         self.qp_count = np.zeros(capacity, dtype=int)
         self.found = np.zeros(capacity, dtype=bool)
         self.first_call = np.zeros(capacity, dtype=bool)
+        self.qp_retries = np.zeros(capacity, dtype=int)
         self.status: list[str] = [""] * capacity
         self.stacks: list[Stack] = [()] * capacity
         self.stack_lists: list[list[list[str]]] = [[]] * capacity
@@ -115,11 +116,20 @@ class RunRecord:
         self.stack_lists[k] = lists
 
     def store_solver(
-        self, k: int, step_time_s: float, qp_count: int, status: str, found: bool, first: bool
+        self,
+        k: int,
+        step_time_s: float,
+        qp_count: int,
+        status: str,
+        found: bool,
+        first: bool,
+        retries: int = 0,
     ) -> None:
-        """Row k of the solver columns (``first``: a plan was built in the step); the step
-        counts as stored from here on."""
+        """Row k of the solver columns (``first``: a plan was built in the step;
+        ``retries``: cold retries after a failed solve); the step counts as stored from
+        here on."""
         self.first_call[k] = first
+        self.qp_retries[k] = retries
         self.step_time_s[k] = step_time_s
         self.qp_count[k] = qp_count
         self.status[k] = status
@@ -187,6 +197,7 @@ class RunRecord:
             qp_count=self.qp_count[:k],
             found=self.found[:k],
             first_call=self.first_call[:k],
+            qp_retries=self.qp_retries[:k],
             status=self.status[:k],
             tasks={n: _first_rows(c, k) for n, c in self.tasks.items()},
             stacks=self.stacks[:k],

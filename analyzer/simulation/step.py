@@ -43,7 +43,7 @@ import os
 import re
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -327,6 +327,7 @@ class StepRunner:
         self.nq = setup.model.nq
         self._tasks = setup.task_eval.function
         self._steps: dict[Any, tuple[CompiledEvaluator, dict[str, Any]]] = {}
+        self._built = 0
         self._quiet_text = io.StringIO()  # CasADi's messages, written through sys.stderr
         self._quiet = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close()); native fd 2
         try:
@@ -343,8 +344,8 @@ class StepRunner:
 
     @property
     def plans_built(self) -> int:
-        """Step Functions built so far (one per plan met)."""
-        return len(self._steps)
+        """Step Functions built so far (one per plan met, and one per cold retry)."""
+        return self._built
 
     def __enter__(self) -> StepRunner:
         return self
@@ -369,7 +370,7 @@ class StepRunner:
     def _entry(self, compiled: Any) -> tuple[CompiledEvaluator, dict[str, Any]]:
         """The evaluator and the (shared, read-only) extras of ``compiled``'s step."""
         if compiled not in self._steps:
-            step = StepFunction(self.setup, compiled, f"run_step_{len(self._steps)}", self._tasks)
+            step = StepFunction(self.setup, compiled, f"run_step_{self._built}", self._tasks)
             extras = {
                 "solver": self.controller.solver,
                 "mode": "step",
@@ -377,21 +378,44 @@ class StepRunner:
                 "qp_levels": tuple(n.level for n in compiled.nodes),
             }
             self._steps[compiled] = (CompiledEvaluator(step.function), extras)
+            self._built += 1
         return self._steps[compiled]
 
     def __call__(self, inp: StepInput, p: np.ndarray) -> StepResult:
-        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p."""
+        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p.
+
+        A failed evaluation is repeated once with the plan's cold copy
+        (:meth:`~analyzer.controllers.hqp.controller.HQPController.retry_cold`), whose step
+        Function then replaces the failed one. A step Function that cannot be built
+        (``qp_count`` 0) is not retried: building is deterministic.
+        """
         compiled, weights = self.controller.plan(inp)
         if isinstance(compiled, Exception):
             from analyzer.controllers.hqp.controller import unsupported_result
 
             return unsupported_result(self.nq, compiled)
-        nodes = len(compiled.nodes)
+        result = self._solve(compiled, inp, p, weights)
+        if result.found or not result.qp_count:
+            return result
+        fresh = self.controller.retry_cold(compiled)
+        if fresh is None:
+            return result
+        del self._steps[compiled]
+        retried = self._solve(fresh, inp, p, weights)
+        extras = {**retried.extras, "hot_start_status": result.status}
+        return replace(retried, extras=extras, retries=1)
+
+    def _solve(
+        self, compiled: Any, inp: StepInput, p: np.ndarray, weights: Sequence[float]
+    ) -> StepResult:
+        """Evaluate ``compiled``'s step Function (built on first use); a failure's text
+        goes to the status."""
         try:
             evaluator, extras = self._entry(compiled)
         except (RuntimeError, AnalyzerError) as exc:
             status = f"hqp: building the step Function: {_last(exc)}"
             return StepResult(np.full(self.nq, np.nan), False, status, 0)
+        nodes = len(compiled.nodes)
         stderr = sys.stderr
         marks = (self._quiet.tell(), self._quiet_text.tell())
         try:

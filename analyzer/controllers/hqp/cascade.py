@@ -64,6 +64,7 @@ import numpy as np
 from analyzer.controllers.hqp.plan import ONE, Block, Level, Offset, Plan
 from analyzer.controllers.hqp.solvers import (
     QPStatus,
+    cold_start_options,
     make_conic,
     read_status,
     stats_memory,
@@ -478,6 +479,7 @@ class CompiledPlan:
         equality: Mapping[str, bool] | None = None,
     ) -> None:
         self.engine = CascadeEngine(plan, settings, equality)
+        self.equality = None if equality is None else dict(equality)
         self.plan = plan
         self.settings = settings
         self.solver = solver
@@ -497,6 +499,23 @@ class CompiledPlan:
     def nodes(self) -> tuple[QPNode, ...]:
         """The plan's QP nodes in solve order."""
         return self.engine.nodes
+
+    def cold_copy(self) -> CompiledPlan | None:
+        """The same plan with fresh conic instances built with the solver's ``cold_start``
+        options (:func:`~analyzer.controllers.hqp.solvers.cold_start_options`), whose first
+        solve initialises from scratch; None when the solver retries nothing."""
+        options = cold_start_options(self.solver, self.solver_options)
+        if options is None:
+            return None
+        return CompiledPlan(
+            self.plan,
+            self.dims,
+            self.settings,
+            solver=self.solver,
+            solver_options=options,
+            mode=self.mode,
+            equality=self.equality,
+        )
 
     def _conic(self, node: QPNode, qp: Mapping[str, Any]) -> ca.Function:
         if node.index not in self.conics:

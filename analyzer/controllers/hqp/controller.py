@@ -116,7 +116,9 @@ class HQPController:
     Each step reports ``qp_count`` (conic solves), the cumulative command after each level
     of ``new`` in ``level_commands`` (the solution of the QP that finishes that level), and
     in ``extras`` the per-QP statuses, iteration counts and slack norms. A failed QP gives
-    ``found=False`` with status ``"<plugin>: <return_status> at level k (cascade name)"``.
+    ``found=False`` with status ``"<plugin>: <return_status> at level k (cascade name)"``,
+    after one cold retry for the solvers that keep a hot start (qpOASES, :meth:`retry_cold`;
+    ``retries`` 1 and ``extras["hot_start_status"]`` the first attempt's status).
     """
 
     levels: ClassVar[frozenset[str]] = frozenset({"velocity", "acceleration", "torque"})
@@ -170,6 +172,7 @@ class HQPController:
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
         self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
+        self._built = 0  # plans built, cold retries included
 
     @staticmethod
     def _mode(mode: Any, fused: Any) -> str:
@@ -251,6 +254,7 @@ class HQPController:
         shape = tuple(sorted((t, inp.tasks[t].dim, bool(inp.tasks[t].equality)) for t in tasks))
         key = (old, new, in_transition, partial, state_full, shape)
         if key not in self._plans:
+            self._built += 1
             try:
                 plan = build_plan(
                     old,
@@ -293,8 +297,9 @@ class HQPController:
 
     @property
     def plans_built(self) -> int:
-        """Plans (compiled cascades, or the error of an unsupported one) built so far."""
-        return len(self._plans)
+        """Plans (compiled cascades, or the error of an unsupported one) built so far, the
+        cold copies of :meth:`retry_cold` included."""
+        return self._built
 
     def plan(self, inp: StepInput) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
         """The compiled plan this step solves and its weights (in ``plan.weights`` order):
@@ -310,28 +315,68 @@ class HQPController:
         values.update({activation_weight(t): self._h(inp, t) for t in inp.activation})
         return compiled, [values[w] for w in compiled.plan.weights]
 
+    def retry_cold(self, compiled: CompiledPlan) -> CompiledPlan | None:
+        """Replace ``compiled`` by its :meth:`~.cascade.CompiledPlan.cold_copy` (fresh
+        solver instances, the solver's cold-start options) for every later step of its
+        plan; the copy, or None when the solver retries nothing (``cold_start`` None).
+
+        Measured with qpOASES: once a hot start failed, every later hot start of the same
+        instance fails too, so the failed instances are discarded, not only bypassed
+        (see :mod:`.solvers`).
+        """
+        fresh = compiled.cold_copy()
+        if fresh is None:
+            return None
+        self._built += 1
+        for key, value in self._plans.items():
+            if value is compiled:
+                self._plans[key] = fresh
+        for key, (value, shape) in self._fast.items():
+            if value is compiled:
+                self._fast[key] = (fresh, shape)
+        for key in [k for k in self._level_nodes if k[0] is compiled]:
+            del self._level_nodes[key]
+        return fresh
+
     def step(self, inp: StepInput) -> StepResult:
-        """Solve one step's cascades (see the class docstring)."""
+        """Solve one step's cascades (see the class docstring); a failed step is solved
+        once more from a cold start (:meth:`retry_cold`, counted in ``retries``)."""
         compiled, weights = self.plan(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             return unsupported_result(self.nq, compiled)
         D, e = self._metric(inp)
-        result = compiled.solve(
-            {t: inp.tasks[t].A for t in compiled.tasks},
-            {t: inp.tasks[t].lower for t in compiled.tasks},
-            {t: inp.tasks[t].upper for t in compiled.tasks},
-            weights,
-            D,
-            e,
-        )
+        result = self._solve(compiled, inp, weights, D, e)
         found, status = self._status(compiled, result)
+        extras: dict[str, Any] = {}
+        if not found and (fresh := self.retry_cold(compiled)) is not None:
+            extras["hot_start_status"] = status
+            compiled, result = fresh, self._solve(fresh, inp, weights, D, e)
+            found, status = self._status(compiled, result)
         return StepResult(
             command=result.command,
             found=found,
             status=status,
             qp_count=len(compiled.nodes),
             level_commands=self.level_commands(compiled, result.node_commands, inp.new, D, e),
-            extras=self._extras(compiled, result),
+            extras={**self._extras(compiled, result), **extras},
+            retries=int(bool(extras)),
+        )
+
+    @staticmethod
+    def _solve(
+        compiled: CompiledPlan,
+        inp: StepInput,
+        weights: list[float],
+        D: np.ndarray | None,
+        e: np.ndarray | None,
+    ) -> PlanResult:
+        return compiled.solve(
+            {t: inp.tasks[t].A for t in compiled.tasks},
+            {t: inp.tasks[t].lower for t in compiled.tasks},
+            {t: inp.tasks[t].upper for t in compiled.tasks},
+            weights,
+            D,
+            e,
         )
 
     def _status(self, compiled: CompiledPlan, result: PlanResult) -> tuple[bool, str]:

@@ -16,6 +16,19 @@ tests/test_hqp_solvers.py), which the registry's options encode:
   which the registry enables. A hot start from a far-away QP (e.g. β jumping from 0 to 1)
   is less accurate than a cold one, up to ~1e-6 on some compound events with merged or
   split levels; the single events of the tests stay below 5e-9.
+* Cold retry (``cold_start`` below): measured on the singularity cases (QR split rotating
+  near the stretched arm, shipped cases run with qpOASES), a hot start fails once
+  ("Initialisation failed!" at t = 0.879 s of singularity_hqp) and every later hot start
+  of that conic instance then fails too ("Unable to perform homotopy as previous QP is
+  not solved": 3 562 of 16 001 steps). A cold start of a fresh instance with qpOASES's
+  default initial status of the bounds fails on the same QP; with
+  ``initialStatusBounds = "inactive"`` (as do ``enableFarBounds = false`` and
+  ``enableEqualities = true``, which also change later solves) it succeeds. A failed
+  step is therefore solved once more by a fresh instance of every QP of its plan built
+  with the ``cold_start`` options, which then replaces the failed one (its later hot
+  starts start from that good solve); only the initialisation differs, so the hot
+  starts stay as before. Counted as ``qp_retries`` (:class:`analyzer.controllers.base.
+  StepResult.retries`, ``/analyzer/solver``, metrics.json).
 * OSQP needs tight tolerances, polishing and a tiny ``sigma`` (its own proximal weight,
   1e-6 by default, biases the damped last level), else it is off by 1e-4 to 1e-2. DAQP
   with its default tolerances returned "success" with commands off by up to 1; with
@@ -61,6 +74,9 @@ class SolverSpec:
         codegen: True if ``Function.generate`` produces compilable C with this plugin.
         eliminate_equality_slacks: equality rows as a least-squares objective, not slack
             variables (``Settings.eliminate_equality_slacks``).
+        cold_start: options (over the merged ones) of the fresh solver instances that
+            solve a failed step once more; None: the plugin keeps no state between solves
+            worth discarding, a failed step is not retried.
     """
 
     plugin: str
@@ -68,6 +84,7 @@ class SolverSpec:
     proximal: float = 0.0
     codegen: bool = False
     eliminate_equality_slacks: bool = False
+    cold_start: Mapping[str, Any] | None = None
 
 
 SOLVERS: dict[str, SolverSpec] = {
@@ -80,6 +97,7 @@ SOLVERS: dict[str, SolverSpec] = {
             "error_on_fail": False,
         },
         proximal=1e-12,
+        cold_start={"initialStatusBounds": "inactive"},
     ),
     "qrqp": SolverSpec(
         "qrqp",
@@ -151,12 +169,20 @@ def conic_options(name: str, *, posdef: bool, overrides: Mapping[str, Any]) -> d
     Args:
         name: registry key.
         posdef: True if the Hessian is positive definite (qpOASES ``hessian_type``).
-        overrides: the user's ``solver_options`` (win over the registry's).
+        overrides: the user's ``solver_options`` (win over the registry's; a cold retry
+            adds the registry's ``cold_start`` over them, see :func:`cold_start_options`).
     """
     options = dict(solver_spec(name).options)
     if name == "qpoases":
         options["hessian_type"] = "posdef" if posdef else "semidef"
     return merged(options, overrides)
+
+
+def cold_start_options(name: str, options: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The ``solver_options`` of a cold retry: ``options`` with the registry's
+    ``cold_start`` over them, or None when plugin ``name`` retries nothing."""
+    cold = solver_spec(name).cold_start
+    return None if cold is None else merged(options, cold)
 
 
 def make_conic(
