@@ -7,12 +7,15 @@ attributes, and a message that names them, so the CLI can print it on one line.
 from __future__ import annotations
 
 import difflib
+import signal
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 MAX_SUGGESTIONS = 3  # closest matches named in an "unknown name" message
 SUGGESTION_CUTOFF = 0.5  # difflib similarity ratio in [0, 1] below which a name is not offered
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that stop a run cleanly (:class:`RunInterrupted`) instead of killing it."""
 
 
 def plain(value: Any) -> Any:
@@ -124,8 +127,6 @@ class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a fail
     """
 
     def __init__(self, signum: int, t: float, result: object = None) -> None:
-        import signal
-
         self.signum, self.t, self.result = int(signum), float(t), result
         super().__init__(f"stopped by {signal.Signals(signum).name} at t = {t:g} s")
 

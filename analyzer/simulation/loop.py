@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from analyzer.controllers import StepInput, StepResult
-from analyzer.errors import AnalyzerError, RunInterrupted
+from analyzer.errors import STOP_SIGNALS, AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE
 from analyzer.simulation.integrators import integrate
@@ -215,26 +215,40 @@ class Progress:
             sys.stderr.flush()
 
 
+class _StopHandler:
+    """The SIGINT/SIGTERM handler of a :func:`stop_requests` block: records the signal."""
+
+    def __init__(self) -> None:
+        self.caught: list[int] = []
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.caught.append(signum)
+
+
 @contextlib.contextmanager
 def stop_requests() -> Iterator[list[int]]:
     """SIGINT and SIGTERM append their number to the yielded list instead of stopping.
 
-    The loop checks the list after each step. Outside the main thread (where Python
-    cannot install handlers) the list stays empty and signals act as usual.
+    The loop checks the list after each step. A block inside another one (``analyzer
+    reproduce`` around its runs, a pool worker for its whole life) yields the outer
+    block's list, so a signal caught before a run starts (or between two runs) still
+    stops it. Outside the main thread (where Python cannot install handlers) the list
+    stays empty and signals act as usual.
     """
-    caught: list[int] = []
     if threading.current_thread() is not threading.main_thread():
-        yield caught
+        yield []
         return
-    previous = {
-        s: signal.signal(s, lambda signum, frame: caught.append(signum))
-        for s in (signal.SIGINT, signal.SIGTERM)
-    }
+    outer = signal.getsignal(signal.SIGINT)
+    if isinstance(outer, _StopHandler):
+        yield outer.caught
+        return
+    handler = _StopHandler()
+    previous = {s: signal.signal(s, handler) for s in STOP_SIGNALS}
     try:
-        yield caught
+        yield handler.caught
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        for s, old in previous.items():
+            signal.signal(s, old)
 
 
 # ------------------------------------------------------------------ the loop
