@@ -8,7 +8,7 @@ run's ``metrics.json``. It never raises for a failing run: the row gets ``status
 Engines yield rows as runs finish:
 
 * :func:`pool_rows`: ``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` context
-  (CasADi is not fork-safe once its plugins are loaded);
+  (:func:`analyzer.workers.spawn_pool`; CasADi is not fork-safe once its plugins are loaded);
 * :func:`dask_rows`: ``distributed.Client(address)``; workers must see the sweep folder
   (shared file system) and have the project installed. A worker that dies loses only its
   run: Dask reschedules it (``distributed.scheduler.allowed-failures``), then reports
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
-import multiprocessing
 import shutil
 import tempfile
 import uuid
@@ -31,6 +30,7 @@ from typing import Any
 from analyzer.case import Case
 from analyzer.sweep.derived import derived_columns
 from analyzer.sweep.table import flatten
+from analyzer.workers import spawn_pool, worker_processes
 
 RUNS_FOLDER = "runs"
 
@@ -139,8 +139,7 @@ def pool_rows(jobs: Sequence[RunJob], workers: int) -> Iterator[dict[str, Any]]:
 
     Closing the generator (an interrupt) cancels the queued runs and terminates the workers.
     """
-    ctx = multiprocessing.get_context("spawn")
-    pool = concurrent.futures.ProcessPoolExecutor(max(1, workers), mp_context=ctx)
+    pool = spawn_pool(workers)
     futures = {pool.submit(run_one, job): job for job in jobs}
     done = False
     try:
@@ -159,7 +158,7 @@ def pool_rows(jobs: Sequence[RunJob], workers: int) -> Iterator[dict[str, Any]]:
 
 def _terminate(pool: concurrent.futures.ProcessPoolExecutor) -> None:
     """Cancel queued runs and end the pool's worker processes (started by this sweep)."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())
+    processes = worker_processes(pool)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in processes:
         p.terminate()
