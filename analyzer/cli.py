@@ -137,11 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _dispatch(args)
     except RunInterrupted as exc:
-        print(
-            f"analyzer: {exc}; the log and metrics.json of the steps that ran are written "
-            '(metrics "complete": false)',
-            file=sys.stderr,
-        )
+        print(f"analyzer: {exc}; {exc.outcome}", file=sys.stderr)
         return exc.exit_code
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import difflib
 import signal
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +124,12 @@ class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a fail
         signum: the signal number.
         t: simulated time in s of the last recorded step.
         result: the :class:`analyzer.simulation.RunResult` of the part that ran (set by the runner).
+        outcome: what the stop leaves written (the CLI prints it after the message).
     """
+
+    outcome = (
+        'the log and metrics.json of the steps that ran are written (metrics "complete": false)'
+    )
 
     def __init__(self, signum: int, t: float, result: object = None) -> None:
         self.signum, self.t, self.result = int(signum), float(t), result
@@ -134,3 +139,32 @@ class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a fail
     def exit_code(self) -> int:
         """128 + the signal number (130 for SIGINT, 143 for SIGTERM), as a shell reports it."""
         return 128 + self.signum
+
+
+class ReproductionInterrupted(RunInterrupted):
+    """``analyzer reproduce`` stopped by a signal before every run was done.
+
+    Each run in progress finished its step and wrote its log and ``metrics.json``
+    (``"complete": false``), the runs not started did not start, and ``REPORT.md`` and
+    ``reproduce.json`` were not written (a reader keeps the previous ones).
+
+    Attributes:
+        stopped: label of each run stopped mid-way (``name`` or ``name (dt/2)``) -> the
+            simulated time (s) of its last step.
+        not_run: labels of the runs that did not start.
+        t: the latest of the ``stopped`` times (0 when no run was in progress).
+    """
+
+    outcome = (
+        'the run.mcap and metrics.json ("complete": false) of each stopped case are written; '
+        "REPORT.md and reproduce.json are not (the previous report, if any, is kept)"
+    )
+
+    def __init__(self, signum: int, stopped: Mapping[str, float], not_run: Sequence[str]) -> None:
+        super().__init__(signum, max(stopped.values(), default=0.0))
+        self.stopped, self.not_run = dict(stopped), tuple(not_run)
+        runs = ", ".join(f"{label} (t = {t:g} s)" for label, t in self.stopped.items())
+        self.args = (
+            f"reproduce stopped by {signal.Signals(signum).name}: stopped after their "
+            f"current step: {runs or 'none'}; not run: {', '.join(self.not_run) or 'none'}",
+        )

@@ -10,7 +10,6 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -20,6 +19,7 @@ from typing import Any
 
 from analyzer.case import Case, check_unique_names, list_cases, load_case
 from analyzer.claims import Verdict, failing, judge_all, kim_qp_count
+from analyzer.errors import ReproductionInterrupted, RunInterrupted
 from analyzer.fileio import atomic_write_text
 from analyzer.schedule import TIME_TOLERANCE
 
@@ -27,6 +27,10 @@ PAPERS = {
     "Lee 2012": "Lee, Mansard, Park 2012 — intermediate desired values (IDV), velocity level",
     "Kim 2019": "Kim et al. 2019 — continuous task transitions in HQP cascades",
 }
+DONE, STOPPED, NOT_RUN = "done", "stopped", "not run"
+"""The outcomes of a job (:func:`_run_one`): finished, stopped by a signal, not started."""
+POLL_S = 0.2
+"""Seconds between two looks at the stop requests while the pool's jobs run."""
 
 
 @dataclass(frozen=True)
@@ -79,8 +83,16 @@ def reproduce(
     independent and deterministic, so the results do not depend on ``jobs``; only the
     wall time does.
 
+    SIGINT and SIGTERM (to this process only or to its whole process group) stop it
+    cleanly (:func:`_run_all`): every run in progress finishes its step and writes its log
+    and ``metrics.json`` (``"complete": false``), the others do not start, and nothing
+    else is written (the previous ``REPORT.md`` and ``reproduce.json`` stay).
+
     Returns:
         The report path and the claims that do not hold.
+
+    Raises:
+        ReproductionInterrupted: a signal stopped it; names the runs stopped and not run.
     """
     from analyzer.simulation import prepare
 
@@ -98,8 +110,11 @@ def reproduce(
     args = [(c, root, codegen, fig, ref) for c, root, fig, ref in jobs_list]
     n_jobs = max(1, min(jobs or os.cpu_count() or 1, len(args)))
     t0 = time.perf_counter()
-    done = _run_all(args, n_jobs, progress)
+    done, signum = _run_all(args, n_jobs, progress)
     wall = time.perf_counter() - t0
+    stop = interruption([done[_key(a)] for a in args], signum)
+    if stop is not None:
+        raise stop  # nothing more is written: REPORT.md and reproduce.json stay as they were
     names = [c.name for c in loaded]
     if refine:
         for case in loaded:
@@ -130,23 +145,71 @@ def reproduce(
 
 def _run_all(
     args: Sequence[tuple[Case, str, bool, bool, bool]], jobs: int, progress: bool
+) -> tuple[dict[tuple[str, bool], dict[str, Any]], int | None]:
+    """Run the jobs ``(case, out_root, codegen, figures, refined)`` (:func:`_run_one`), in
+    this process (``jobs == 1``) or in a pool of ``jobs`` workers.
+
+    SIGINT and SIGTERM stop the reproduction cleanly: the runs in progress finish their
+    step and write their log and ``metrics.json`` (``"complete": false``), the jobs not
+    started do not start. A signal that reached this process only is forwarded to the
+    workers.
+
+    Returns:
+        The outcome of every job by ``(case name, refined)``, and the signal that stopped
+        the reproduction (None when none came).
+    """
+    from analyzer.simulation.loop import stop_requests
+
+    with stop_requests() as stop:
+        if jobs == 1:
+            done = {_key(a): _announce(_run_one(*a, progress=progress)) for a in args}
+        else:
+            done = _run_pooled(args, jobs, stop)
+    return done, (stop[0] if stop else None)
+
+
+def _key(job: Sequence[Any]) -> tuple[str, bool]:
+    return (job[0].name, bool(job[4]))
+
+
+def _announce(outcome: dict[str, Any]) -> dict[str, Any]:
+    """Print the line of a job that ran (finished or stopped); returns ``outcome``."""
+    if outcome["status"] != NOT_RUN:
+        print(outcome["line"], flush=True)
+    return outcome
+
+
+def _run_pooled(
+    args: Sequence[tuple[Case, str, bool, bool, bool]], jobs: int, stop: Sequence[int]
 ) -> dict[tuple[str, bool], dict[str, Any]]:
-    """Run the jobs ``(case, out_root, codegen, figures, refined)``; results by
-    ``(case name, refined)``."""
+    """Run the jobs in a stoppable pool (:func:`analyzer.workers.spawn_pool`) of ``jobs``
+    workers; on the first stop request, forward the signal to the workers and cancel
+    the jobs not started."""
+    from analyzer.workers import forward_signal, spawn_pool, submit_all
+
     done: dict[tuple[str, bool], dict[str, Any]] = {}
-    if jobs == 1:
-        for a in args:
-            res = _run_one(*a, progress=progress)
-            done[(a[0].name, a[4])] = res
-            print(res["line"], flush=True)
-        return done
-    ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx) as pool:
-        futures = {pool.submit(_run_one, *a): (a[0].name, a[4]) for a in args}
-        for f in concurrent.futures.as_completed(futures):
-            done[futures[f]] = f.result()
-            print(done[futures[f]]["line"], flush=True)
+    with spawn_pool(jobs, stoppable=True) as pool:
+        futures = dict(zip(submit_all(pool, _run_one, args), args, strict=True))
+        pending, stopping = set(futures), False
+        while pending:
+            finished, pending = concurrent.futures.wait(
+                pending, timeout=POLL_S, return_when=concurrent.futures.FIRST_COMPLETED
+            )
+            for future in finished:
+                done[_key(futures[future])] = _announce(_outcome(future, futures[future]))
+            if stop and not stopping:
+                stopping = True
+                forward_signal(pool, stop[0])
+                for future in pending:
+                    future.cancel()  # the queued ones; a running one goes on to its stop
     return done
+
+
+def _outcome(future: concurrent.futures.Future, job: Sequence[Any]) -> dict[str, Any]:
+    """The result of a finished job's future (a cancelled one did not run)."""
+    if future.cancelled():
+        return {"status": NOT_RUN, "label": _label(job[0].name, job[4])}
+    return future.result()
 
 
 def write_report(out_root: Path, names: Sequence[str], summary: Mapping[str, Any]) -> Path:
@@ -164,6 +227,10 @@ def write_report(out_root: Path, names: Sequence[str], summary: Mapping[str, Any
     return report
 
 
+def _label(name: str, refined: bool) -> str:
+    return f"{name} (dt/2)" if refined else name
+
+
 def _run_one(
     case: Case,
     out_root: str,
@@ -172,22 +239,79 @@ def _run_one(
     refined: bool,
     progress: bool = False,
 ) -> dict[str, Any]:
-    """Run one case (in a worker process): a summary line, the step count, and the
-    recorded times (s) and command. A refined run (at dt/2) runs in memory: only its
-    command enters the report."""
-    from analyzer.simulation import run_case  # the one place reproduce runs a case
+    """Run one case (in a worker process, or in this one with ``--jobs 1``).
 
+    A refined run (at dt/2) runs in memory: only its command enters the report. A SIGINT
+    or SIGTERM caught before the run starts (:func:`analyzer.simulation.loop.
+    stop_requests`, shared with the caller's or the worker's block) skips it; one caught
+    during the run stops it after the current step (its log and ``metrics.json``, with
+    ``"complete": false``, are written).
+
+    Returns:
+        ``status`` (:data:`DONE`, :data:`STOPPED` or :data:`NOT_RUN`) and ``label``; a run
+        that ran also has its summary ``line`` and its ``steps``; a finished one the
+        recorded times ``t`` (s) and ``command``; a stopped one ``signum`` and ``t_stop``
+        (s, simulated time of its last step).
+    """
+    from analyzer.simulation import prepare, run_prepared
+    from analyzer.simulation.loop import stop_requests
+
+    label = _label(case.name, refined)
     out = None if refined else Path(out_root)
-    res = run_case(
-        case, out, codegen=codegen, progress=progress, figures=figures and out is not None
-    )
+    with stop_requests() as stop:
+        setup = None if stop else prepare(case, codegen=codegen)
+        if setup is None or stop:
+            return {"status": NOT_RUN, "label": label, "signum": stop[0]}
+        try:
+            res = run_prepared(setup, out, progress=progress, figures=figures and out is not None)
+        except RunInterrupted as exc:
+            return _stopped(label, exc)
     run = res.run
-    label = f"{res.name} (dt/2)" if refined else res.name
     line = (
         f"{label:<40} {res.steps:>6} steps {res.wall_time_s:6.1f} s "
         f"({res.steps_per_s:5.0f} steps/s) failed {res.failed_steps}"
     )
-    return {"line": line, "steps": res.steps, "t": run.t, "command": run.command}
+    return {
+        "status": DONE,
+        "label": label,
+        "line": line,
+        "steps": res.steps,
+        "t": run.t,
+        "command": run.command,
+    }
+
+
+def _stopped(label: str, stop: RunInterrupted) -> dict[str, Any]:
+    """The outcome of a run a signal stopped (:class:`RunInterrupted` ``stop``)."""
+    steps = int(getattr(stop.result, "steps", 0))
+    return {
+        "status": STOPPED,
+        "label": label,
+        "line": f"{label:<40} {steps:>6} steps, {stop}",
+        "steps": steps,
+        "signum": stop.signum,
+        "t_stop": stop.t,
+    }
+
+
+def interruption(
+    outcomes: Sequence[Mapping[str, Any]], signum: int | None
+) -> ReproductionInterrupted | None:
+    """The stop of a reproduction whose jobs had ``outcomes``, or None when every job
+    finished and no signal (``signum``) came.
+
+    A job stopped or skipped without a signal to this process (one sent to a worker
+    only) stops the reproduction too, with that worker's signal (every outcome of a job
+    that a worker stopped or skipped names it).
+    """
+    unfinished = [o for o in outcomes if o["status"] != DONE]
+    if signum is None and not unfinished:
+        return None
+    stopped = {o["label"]: o["t_stop"] for o in unfinished if o["status"] == STOPPED}
+    if signum is None:
+        signum = next(o["signum"] for o in unfinished if "signum" in o)
+    not_run = [o["label"] for o in unfinished if o["status"] == NOT_RUN]
+    return ReproductionInterrupted(signum, stopped, not_run)
 
 
 def add_refinement(
