@@ -347,9 +347,9 @@ class HQPController:
         D, e = self._metric(inp)
         result = self._solve(compiled, inp, weights, D, e)
         found, status = self._status(compiled, result)
-        extras: dict[str, Any] = {}
+        retry: dict[str, Any] = {}  # the first attempt's status, when the step was retried
         if not found and (fresh := self.retry_cold(compiled)) is not None:
-            extras["hot_start_status"] = status
+            retry["hot_start_status"] = status
             compiled, result = fresh, self._solve(fresh, inp, weights, D, e)
             found, status = self._status(compiled, result)
         return StepResult(
@@ -358,8 +358,8 @@ class HQPController:
             status=status,
             qp_count=len(compiled.nodes),
             level_commands=self.level_commands(compiled, result.node_commands, inp.new, D, e),
-            extras={**self._extras(compiled, result), **extras},
-            retries=int(bool(extras)),
+            extras={**self._extras(compiled, result), **retry},
+            retries=len(retry),
         )
 
     @staticmethod
