@@ -41,7 +41,7 @@ def test_case_by_name_and_defaults():
 def test_with_controller_options_merges_and_leaves_the_case_alone():
     case = load_case("singularity_hqp")
     before = dict(case.controller_options)
-    assert before.get("solver") == "qrqp"
+    assert before.get("solver") == "qpoases"
     swept = case.with_controller_options(solver="daqp", mode="reference")
     assert dict(swept.controller_options) == {**before, "solver": "daqp", "mode": "reference"}
     assert dict(case.controller_options) == before
