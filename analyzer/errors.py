@@ -141,18 +141,46 @@ class RunInterrupted(AnalyzerError):  # noqa: N818 (a requested stop, not a fail
         return 128 + self.signum
 
 
-class ReproductionInterrupted(RunInterrupted):
+class BatchInterrupted(RunInterrupted):
+    """A command of several runs stopped by a signal before every run was done.
+
+    Each run in progress finished its step and wrote its log and ``metrics.json``
+    (``"complete": false``); the runs not started did not start.
+
+    Attributes:
+        command: the command stopped (``reproduce``, ``sweep``).
+        stopped: label of each run stopped mid-way -> the simulated time (s) of its last step.
+        not_run: labels of the runs that did not start.
+        t: the latest of the ``stopped`` times (0 when no run was in progress).
+    """
+
+    not_run_title = "not run"
+    """How the message names the runs of :attr:`not_run`."""
+
+    def __init__(
+        self, command: str, signum: int, stopped: Mapping[str, float], not_run: Sequence[str]
+    ) -> None:
+        super().__init__(signum, max(stopped.values(), default=0.0))
+        self.command = command
+        self.stopped, self.not_run = dict(stopped), tuple(not_run)
+        self.args = (f"{command} stopped by {signal.Signals(signum).name}: {self.runs()}",)
+
+    def runs(self) -> str:
+        """``stopped after their current step: a (t = 1.5 s); not run: b, c``."""
+        runs = ", ".join(f"{label} (t = {t:g} s)" for label, t in self.stopped.items())
+        return (
+            f"stopped after their current step: {runs or 'none'}; "
+            f"{self.not_run_title}: {', '.join(self.not_run) or 'none'}"
+        )
+
+
+class ReproductionInterrupted(BatchInterrupted):
     """``analyzer reproduce`` stopped by a signal before every run was done.
 
     Each run in progress finished its step and wrote its log and ``metrics.json``
     (``"complete": false``), the runs not started did not start, and ``REPORT.md`` and
-    ``reproduce.json`` were not written (a reader keeps the previous ones).
-
-    Attributes:
-        stopped: label of each run stopped mid-way (``name`` or ``name (dt/2)``) -> the
-            simulated time (s) of its last step.
-        not_run: labels of the runs that did not start.
-        t: the latest of the ``stopped`` times (0 when no run was in progress).
+    ``reproduce.json`` were not written (a reader keeps the previous ones). Labels are
+    ``name`` or ``name (dt/2)``.
     """
 
     outcome = (
@@ -161,10 +189,4 @@ class ReproductionInterrupted(RunInterrupted):
     )
 
     def __init__(self, signum: int, stopped: Mapping[str, float], not_run: Sequence[str]) -> None:
-        super().__init__(signum, max(stopped.values(), default=0.0))
-        self.stopped, self.not_run = dict(stopped), tuple(not_run)
-        runs = ", ".join(f"{label} (t = {t:g} s)" for label, t in self.stopped.items())
-        self.args = (
-            f"reproduce stopped by {signal.Signals(signum).name}: stopped after their "
-            f"current step: {runs or 'none'}; not run: {', '.join(self.not_run) or 'none'}",
-        )
+        super().__init__("reproduce", signum, stopped, not_run)

@@ -22,15 +22,12 @@ from analyzer.claims import Verdict, failing, judge_all, kim_qp_count
 from analyzer.errors import ReproductionInterrupted, RunInterrupted
 from analyzer.fileio import atomic_write_text
 from analyzer.schedule import TIME_TOLERANCE
+from analyzer.workers import DONE, NOT_RUN, STOPPED, batch_stop, run_stoppable
 
 PAPERS = {
     "Lee 2012": "Lee, Mansard, Park 2012 — intermediate desired values (IDV), velocity level",
     "Kim 2019": "Kim et al. 2019 — continuous task transitions in HQP cascades",
 }
-DONE, STOPPED, NOT_RUN = "done", "stopped", "not run"
-"""The outcomes of a job (:func:`_run_one`): finished, stopped by a signal, not started."""
-POLL_S = 0.2
-"""Seconds between two looks at the stop requests while the pool's jobs run."""
 
 
 @dataclass(frozen=True)
@@ -182,27 +179,13 @@ def _announce(outcome: dict[str, Any]) -> dict[str, Any]:
 def _run_pooled(
     args: Sequence[tuple[Case, str, bool, bool, bool]], jobs: int, stop: Sequence[int]
 ) -> dict[tuple[str, bool], dict[str, Any]]:
-    """Run the jobs in a stoppable pool (:func:`analyzer.workers.spawn_pool`) of ``jobs``
-    workers; on the first stop request, forward the signal to the workers and cancel
-    the jobs not started."""
-    from analyzer.workers import forward_signal, spawn_pool, submit_all
-
-    done: dict[tuple[str, bool], dict[str, Any]] = {}
-    with spawn_pool(jobs, stoppable=True) as pool:
-        futures = dict(zip(submit_all(pool, _run_one, args), args, strict=True))
-        pending, stopping = set(futures), False
-        while pending:
-            finished, pending = concurrent.futures.wait(
-                pending, timeout=POLL_S, return_when=concurrent.futures.FIRST_COMPLETED
-            )
-            for future in finished:
-                done[_key(futures[future])] = _announce(_outcome(future, futures[future]))
-            if stop and not stopping:
-                stopping = True
-                forward_signal(pool, stop[0])
-                for future in pending:
-                    future.cancel()  # the queued ones; a running one goes on to its stop
-    return done
+    """Run the jobs in a stoppable pool of ``jobs`` workers
+    (:func:`analyzer.workers.run_stoppable`: on the first stop request the signal is
+    forwarded to the workers and the jobs not started are cancelled)."""
+    return {
+        _key(job): _announce(_outcome(future, job))
+        for job, future in run_stoppable(_run_one, args, jobs, stop)
+    }
 
 
 def _outcome(future: concurrent.futures.Future, job: Sequence[Any]) -> dict[str, Any]:
@@ -301,17 +284,11 @@ def interruption(
     finished and no signal (``signum``) came.
 
     A job stopped or skipped without a signal to this process (one sent to a worker
-    only) stops the reproduction too, with that worker's signal (every outcome of a job
-    that a worker stopped or skipped names it).
+    only) stops the reproduction too, with that worker's signal
+    (:func:`analyzer.workers.batch_stop`).
     """
-    unfinished = [o for o in outcomes if o["status"] != DONE]
-    if signum is None and not unfinished:
-        return None
-    stopped = {o["label"]: o["t_stop"] for o in unfinished if o["status"] == STOPPED}
-    if signum is None:
-        signum = next(o["signum"] for o in unfinished if "signum" in o)
-    not_run = [o["label"] for o in unfinished if o["status"] == NOT_RUN]
-    return ReproductionInterrupted(signum, stopped, not_run)
+    stop = batch_stop(outcomes, signum)
+    return None if stop is None else ReproductionInterrupted(*stop)
 
 
 def add_refinement(

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from mcap.reader import make_reader
+from signal_checks import check_no_survivors, check_stopped, stop
 
 from analyzer.errors import ReproductionInterrupted
 from analyzer.reproduce import DONE, NOT_RUN, STOPPED, interruption
@@ -25,7 +25,6 @@ from analyzer.simulation.loop import stop_requests
 ROOT = Path(__file__).resolve().parents[1]
 BASE_CASE = ROOT / "cases" / "planar_insertion_idv.toml"
 PREVIOUS_REPORT = "# the previous report\n"
-ERROR = 4  # foxglove Log level of an ERROR event
 
 
 def write_case(folder: Path, name: str, duration: float) -> Path:
@@ -76,42 +75,10 @@ def wait_until_running(proc: subprocess.Popen, out: Path, long: list[str], done:
     return psutil.Process(proc.pid).children(recursive=True)
 
 
-def stop(proc: subprocess.Popen, sig: int, *, group: bool) -> str:
-    """Send ``sig`` to the process (or its whole group); its stderr once it exited."""
-    if group:
-        os.killpg(proc.pid, sig)
-    else:
-        proc.send_signal(sig)
-    try:
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
-    return err.decode()
-
-
-def check_stopped(out: Path, name: str, sig: int) -> None:
-    """``name``'s run.mcap is indexed and ends on the ERROR event naming ``sig``; its
-    metrics.json says incomplete, why, and the steps logged."""
-    with open(out / name / "run.mcap", "rb") as f:
-        reader = make_reader(f)
-        assert reader.get_summary() is not None, f"{name}: run.mcap not indexed"
-        events = [json.loads(m.data) for _, _, m in reader.iter_messages(["/analyzer/events"])]
-        states = sum(1 for _ in reader.iter_messages(topics=["/analyzer/state"]))
-    last = events[-1]
-    assert last["level"] == ERROR and f"run stopped by {sig.name} at t = " in last["message"]
-    metrics = json.loads((out / name / "metrics.json").read_text())
-    assert metrics["complete"] is False and sig.name in metrics["stop_reason"]
-    assert 0 < metrics["steps"] == states < 40001
-
-
 def check_no_report_and_no_survivors(out: Path, children: list[psutil.Process]) -> None:
     assert (out / "REPORT.md").read_text() == PREVIOUS_REPORT
     assert not (out / "reproduce.json").exists()
-    assert children, "the reproduction started no process"
-    _, alive = psutil.wait_procs(children, timeout=10)
-    assert not alive, f"processes left alive: {[p.pid for p in alive]}"
+    check_no_survivors(children)
 
 
 @pytest.mark.parametrize(
@@ -128,7 +95,7 @@ def test_pool_stops_its_running_cases_and_starts_no_other(tmp_path, sig, code, g
     assert f"reproduce stopped by {sig.name}" in err and "not run: short;" in err, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     for name in ("long_a", "long_b"):
-        check_stopped(out, name, sig)
+        check_stopped(out / name, sig)
     assert not (out / "short").exists(), "a case not started was started"
     check_no_report_and_no_survivors(out, children)
 
@@ -140,7 +107,7 @@ def test_pool_with_an_idle_worker_stops_on_a_group_sigterm(tmp_path):
     err = stop(proc, signal.SIGTERM, group=True)
     assert proc.returncode == 143, err
     assert "Traceback" not in err and "not run: none" in err, err
-    check_stopped(out, "long_a", signal.SIGTERM)
+    check_stopped(out / "long_a", signal.SIGTERM)
     assert json.loads((out / "short" / "metrics.json").read_text())["complete"] is True
     check_no_report_and_no_survivors(out, children)
 
@@ -156,7 +123,7 @@ def test_one_process_stops_the_case_and_runs_no_other(tmp_path, sig, code, group
     err = stop(proc, sig, group=group)
     assert proc.returncode == code, err
     assert f"reproduce stopped by {sig.name}" in err and "not run: short;" in err, err
-    check_stopped(out, "long_a", sig)
+    check_stopped(out / "long_a", sig)
     assert not (out / "short").exists()
     assert (out / "REPORT.md").read_text() == PREVIOUS_REPORT
 
