@@ -69,7 +69,8 @@ def _parser() -> argparse.ArgumentParser:
         "sweep",
         help="run a case over a grid of values (process pool or Dask cluster)",
         description="Run every combination of a grid of case values. Exit 0: every row ok; "
-        "1: some row is an error; 2: a bad sweep (nothing is run).",
+        "1: some row is an error; 2: a bad sweep (nothing is run); 130 / 143: stopped by "
+        "SIGINT / SIGTERM (the runs in progress finish their step, --resume runs the rest).",
     )
     sw.add_argument(
         "case_or_sweep",
@@ -137,8 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _dispatch(args)
     except RunInterrupted as exc:
-        print(f"analyzer: {exc}; {exc.outcome}", file=sys.stderr)
-        return exc.exit_code
+        return _stopped(exc)
     except AnalyzerError as exc:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 2
@@ -150,6 +150,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "analyzer: interrupted (logs written so far are finished and readable)", file=sys.stderr
         )
         return 130
+
+
+def _stopped(stop: RunInterrupted) -> int:
+    """Print the one line of a run (or batch of runs) a signal stopped; its exit code."""
+    print(f"analyzer: {stop}; {stop.outcome}", file=sys.stderr)
+    return stop.exit_code
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -248,13 +254,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         logs=not args.no_logs,
         progress=not args.quiet,
     )
-    if result.interrupted:
-        print(
-            f"analyzer: interrupted: {len(result.rows)} finished rows in "
-            f"{result.sweep_dir / 'sweep.csv'} (--resume runs the rest)",
-            file=sys.stderr,
-        )
-        return result.exit_code
+    if result.stop is not None:
+        return _stopped(result.stop)
     if not args.quiet:
         errors = [r for r in result.rows if r.get("status") != "ok"]
         print(

@@ -190,3 +190,53 @@ class ReproductionInterrupted(BatchInterrupted):
 
     def __init__(self, signum: int, stopped: Mapping[str, float], not_run: Sequence[str]) -> None:
         super().__init__("reproduce", signum, stopped, not_run)
+
+
+class SweepInterrupted(BatchInterrupted):
+    """``analyzer sweep`` stopped by a signal before every run was done.
+
+    On a process pool or with ``--jobs 1``: each run in progress finished its step, wrote
+    its ``metrics.json`` (``"complete": false``, and ``run.mcap`` unless ``--no-logs``) and
+    is an ``error`` row naming the signal; the runs not started did not start and have no
+    row. On a Dask cluster (``engine = "dask"``) the futures not finished were cancelled
+    (:attr:`not_run`): Dask does not interrupt a run a worker has already started, which
+    ends there without a row. The table holds every row that ran; ``SWEEP.md`` and the
+    figures were not rewritten. Labels are run ids.
+
+    Attributes:
+        table: the ``sweep.csv`` written.
+        rows: the number of rows in it.
+        engine: ``"pool"`` (process pool or ``--jobs 1``) or ``"dask"``.
+    """
+
+    def __init__(
+        self,
+        signum: int,
+        stopped: Mapping[str, float],
+        not_run: Sequence[str],
+        *,
+        table: str | Path,
+        rows: int,
+        engine: str = "pool",
+    ) -> None:
+        self.table, self.rows, self.engine = Path(table), int(rows), engine
+        if engine == "dask":
+            self.not_run_title = "cancelled on the Dask cluster"
+        super().__init__("sweep", signum, stopped, not_run)
+        self.outcome = self._outcome()
+
+    def _outcome(self) -> str:
+        """What the stop left written (printed by the CLI after the message)."""
+        kept = (
+            f"{self.table} holds every row that ran ({self.rows}); SWEEP.md and the figures "
+            "are not rewritten"
+        )
+        if self.engine == "dask":
+            return (
+                "a run a Dask worker had already started is not interrupted (it runs to its "
+                f"end there, without a row); {kept}; --resume runs the cancelled runs"
+            )
+        return (
+            'each stopped run wrote its metrics.json ("complete": false; and run.mcap unless '
+            f"--no-logs) and is an error row; {kept}; --resume runs the stopped and not-run runs"
+        )

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
+import psutil
 import pytest
+from signal_checks import check_no_survivors, check_stopped
 
 from analyzer.cli import main
 from analyzer.log import read_run
@@ -164,12 +165,12 @@ def test_bad_spec_exits_2_and_creates_no_folder(tmp_path, capsys):
 
 def test_an_error_row_exits_1_and_the_others_still_run(tmp_path, monkeypatch, capsys):
     """A run that raises is an `error` row; --no-logs keeps only metrics.json."""
-    prepare, run_case = engines.run_loop()
+    prepare, run_prepared = engines.run_loop()
 
-    def flaky(case, out_root, **kw):
-        if case.schedule[1].duration == 0.05:
+    def flaky(setup, out_root, **kw):
+        if setup.case.schedule[1].duration == 0.05:
             raise RuntimeError("injected failure")
-        return run_case(case, out_root, **kw)
+        return run_prepared(setup, out_root, **kw)
 
     monkeypatch.setattr(engines, "run_loop", lambda: (prepare, flaky))
     argv = ["sweep", "planar_insertion_idv", *SHORT_ARGS[:2], "--set=dt=0.002"]
@@ -182,48 +183,59 @@ def test_an_error_row_exits_1_and_the_others_still_run(tmp_path, monkeypatch, ca
     ok_dir = tmp_path / "planar_insertion_idv" / rows[1]["run_dir"]
     assert sorted(p.name for p in ok_dir.iterdir()) == ["metrics.json"]
     assert not list((tmp_path / "planar_insertion_idv").glob(".tmp-run-*"))
-    monkeypatch.setattr(engines, "run_loop", lambda: (prepare, run_case))
+    monkeypatch.setattr(engines, "run_loop", lambda: (prepare, run_prepared))
     assert main([*argv, "--no-logs", "--quiet", "--resume"]) == 0
 
 
 def test_sigterm_keeps_finished_rows_and_resume_completes(tmp_path):
+    """SIGTERM to the main of a pool sweep of six short runs once a row is written: exit
+    143, the finished rows are ok, the runs in progress stopped (error rows, their files
+    written), the others never started; --resume runs exactly those and keeps the rest."""
     argv = [sys.executable, "-m", "analyzer.cli", "sweep", "planar_insertion_idv"]
     argv += [*SHORT_ARGS[:2], "--set=dt=0.002", "--set=schedule.1.duration=0.05,0.1,0.15"]
-    argv += ["--set=tasks.ee.gain=4.0,5.0", "--out", str(tmp_path), "--jobs", "2", "--quiet"]
-    sweep_json = tmp_path / "planar_insertion_idv" / "sweep.json"
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    argv += ["--set=tasks.ee.gain=4.0,5.0", "--out", str(tmp_path), "--jobs", "2"]
+    sweep_dir = tmp_path / "planar_insertion_idv"
+    proc = subprocess.Popen(
+        [*argv, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             try:
-                if len(json.loads(sweep_json.read_text())["rows"]) >= 1:
+                if len(json.loads((sweep_dir / "sweep.json").read_text())["rows"]) >= 1:
                     break
             except (OSError, ValueError, KeyError):
                 pass
             time.sleep(0.05)
+        children = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, err
-    assert "interrupted" in err
-    with (tmp_path / "planar_insertion_idv" / "sweep.csv").open() as f:
-        done = list(csv.DictReader(f))
-    assert 1 <= len(done) < 6 and all(r["status"] == "ok" for r in done)
-    stamps = {
-        r["run"]: os.stat(
-            tmp_path / "planar_insertion_idv" / r["run_dir"] / "metrics.json"
-        ).st_mtime_ns
-        for r in done
-    }
+    assert proc.returncode == 143, err
+    assert err.startswith("analyzer: sweep stopped by SIGTERM: "), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    rows = json.loads((sweep_dir / "sweep.json").read_text())["rows"]
+    with (sweep_dir / "sweep.csv").open() as f:
+        assert [r["run"] for r in csv.DictReader(f)] == [r["run"] for r in rows]
+    done = [r for r in rows if r["status"] == "ok"]
+    assert done and len(rows) < 6, rows
+    for r in rows:
+        if r["status"] != "ok":
+            assert "stopped by SIGTERM at t = " in r["error"], r
+            check_stopped(sweep_dir / r["run_dir"], signal.SIGTERM)
+    started = {p.name for p in (sweep_dir / "runs").iterdir()}
+    assert started == {r["run"] for r in rows}, "a run without a row was started"
+    assert not (sweep_dir / "SWEEP.md").exists()
+    check_no_survivors(children)
+    metrics = {r["run"]: sweep_dir / r["run_dir"] / "metrics.json" for r in done}
+    stamps = {run: path.stat().st_mtime_ns for run, path in metrics.items()}
     res = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    rows = json.loads(sweep_json.read_text())["rows"]
-    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
-    for run, stamp in stamps.items():
-        path = (
-            tmp_path / "planar_insertion_idv" / next(r for r in rows if r["run"] == run)["run_dir"]
-        )
-        assert (path / "metrics.json").stat().st_mtime_ns == stamp
+    assert f"{6 - len(done)} runs in " in res.stdout, res.stdout
+    assert f"({len(done)} kept), 0 errors" in res.stdout, res.stdout
+    rows = {r["run"]: r for r in json.loads((sweep_dir / "sweep.json").read_text())["rows"]}
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows.values())
+    assert {run: path.stat().st_mtime_ns for run, path in metrics.items()} == stamps

@@ -9,29 +9,44 @@ Order of work (the contract of the command):
    folder exists;
 2. with ``resume``, the rows of the earlier ``sweep.json`` with ``status = ok`` are kept
    and their runs are not touched; every other combination runs;
-3. each finished row rewrites ``sweep.json`` and ``sweep.csv`` atomically, so an
-   interrupt (Ctrl-C, SIGTERM) leaves a complete table of the finished rows;
+3. each row rewrites ``sweep.json`` and ``sweep.csv`` atomically, so a stop leaves a
+   complete table of the rows that ran;
 4. at the end, ``SWEEP.md`` and the figures (:mod:`analyzer.sweep.report`).
+
+SIGINT and SIGTERM (to this process only or to its whole process group) stop the sweep
+cleanly: the runs in progress finish their step, write their ``metrics.json``
+(``"complete": false``) and ``run.mcap`` (unless ``logs`` is False) and become ``error``
+rows naming the signal; the runs not started do not start and get no row (``--resume``
+runs both kinds again); the table is written, ``SWEEP.md`` and the figures are not;
+:attr:`SweepResult.stop` says what was stopped and not run
+(:class:`~analyzer.errors.SweepInterrupted`, exit 128 + the signal). On a Dask cluster
+the futures not finished are cancelled instead
+(:func:`analyzer.sweep.engines.dask_outcomes`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from analyzer.errors import CaseError
-from analyzer.sweep.engines import RunJob, dask_rows, pool_rows, run_loop, sequential_rows
+from analyzer.errors import CaseError, SweepInterrupted
+from analyzer.sweep.engines import (
+    RunJob,
+    dask_outcomes,
+    pool_outcomes,
+    run_loop,
+    sequential_outcomes,
+)
 from analyzer.sweep.spec import SweepSpec, apply, describe, expand, guilty_key
 from analyzer.sweep.table import read_rows, write_table
+from analyzer.workers import batch_stop
 
-EXIT_OK, EXIT_ERRORS, EXIT_INTERRUPTED = 0, 1, 130
+EXIT_OK, EXIT_ERRORS = 0, 1
 
 
 @dataclass(frozen=True)
@@ -40,25 +55,31 @@ class SweepResult:
 
     Attributes:
         sweep_dir: the sweep folder.
-        rows: the table, in grid order (finished rows only when interrupted).
-        ran: runs executed by this call.
+        rows: the table, in grid order (the rows that ran only when stopped).
+        ran: runs executed by this call (finished or stopped by a signal).
         kept: finished rows kept from an earlier call (``resume``).
-        interrupted: Ctrl-C or SIGTERM stopped it.
         wall_time_s: time of the dispatch (validation excluded), s.
+        stop: what a SIGINT or SIGTERM stopped and left not run (None: no signal).
     """
 
     sweep_dir: Path
     rows: tuple[Mapping[str, Any], ...]
     ran: int
     kept: int
-    interrupted: bool
     wall_time_s: float
+    stop: SweepInterrupted | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        """A SIGINT or SIGTERM stopped the sweep."""
+        return self.stop is not None
 
     @property
     def exit_code(self) -> int:
-        """0 every row ok, 1 some row is an error, 130 interrupted."""
-        if self.interrupted:
-            return EXIT_INTERRUPTED
+        """0 every row ok, 1 some row is an error, 128 + the signal when stopped (130
+        SIGINT, 143 SIGTERM)."""
+        if self.stop is not None:
+            return self.stop.exit_code
         return EXIT_ERRORS if any(r.get("status") != "ok" for r in self.rows) else EXIT_OK
 
 
@@ -134,24 +155,6 @@ class _Progress:
             sys.stderr.flush()
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises KeyboardInterrupt like Ctrl-C (main thread only)."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def run_sweep(
     spec: SweepSpec,
     out_root: Path,
@@ -177,9 +180,15 @@ def run_sweep(
         codegen: generated C (default) or interpreted CasADi Functions.
         report: write ``SWEEP.md`` and the figures at the end.
 
+    Returns:
+        The table and counts; a SIGINT or SIGTERM (see the module docstring) does not
+        raise: :attr:`SweepResult.stop` names the signal and the runs stopped and not run.
+
     Raises:
         CaseError: a bad combination (nothing is run nor written).
     """
+    from analyzer.simulation.loop import stop_requests
+
     sweep_dir = Path(out_root) / spec.name
     all_jobs = sweep_jobs(spec, sweep_dir, logs=logs, codegen=codegen)
     order = [j.run for j in all_jobs]
@@ -196,30 +205,46 @@ def run_sweep(
         return tuple(rows[r] for r in order if r in rows)
 
     write_table(sweep_dir, header(spec), spec.keys, table())
-    if scheduler is not None:
-        engine = dask_rows(todo, scheduler)
-    elif (jobs or os.cpu_count() or 1) == 1:
-        engine = sequential_rows(todo)
-    else:
-        engine = pool_rows(todo, min(jobs or os.cpu_count() or 1, max(1, len(todo))))
     bar = _Progress(spec.name, len(todo), progress)
-    start, ran, interrupted = time.perf_counter(), 0, False
-    try:
-        with sigterm_as_interrupt():
-            for row in engine:
-                rows[str(row["run"])] = row
-                ran += 1
-                write_table(sweep_dir, header(spec), spec.keys, table())
-                bar.advance()
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        engine.close()
-        bar.close()
-        write_table(sweep_dir, header(spec), spec.keys, table())
+    start, ran, outcomes = time.perf_counter(), 0, []
+    with stop_requests() as stop:
+        engine = _engine(todo, jobs, scheduler, stop)
+        try:
+            for outcome in engine:
+                outcomes.append(outcome)
+                if outcome["row"] is not None:
+                    rows[outcome["label"]] = outcome["row"]
+                    ran += 1
+                    write_table(sweep_dir, header(spec), spec.keys, table())
+                    bar.advance()
+        finally:
+            engine.close()
+            bar.close()
+            write_table(sweep_dir, header(spec), spec.keys, table())
     wall = time.perf_counter() - start
-    if report and not interrupted:
+    outcomes.sort(key=lambda o: order.index(o["label"]))  # the message names them in grid order
+    stopped = batch_stop(outcomes, stop[0] if stop else None)
+    if stopped is not None:  # SWEEP.md and the figures are not rewritten from a partial set
+        engine_name = "pool" if scheduler is None else "dask"
+        info = SweepInterrupted(
+            *stopped, table=sweep_dir / "sweep.csv", rows=len(table()), engine=engine_name
+        )
+        return SweepResult(sweep_dir, table(), ran, kept, wall, info)
+    if report:
         from analyzer.sweep.report import write_report
 
         write_report(sweep_dir, spec, table())
-    return SweepResult(sweep_dir, table(), ran, kept, interrupted, wall)
+    return SweepResult(sweep_dir, table(), ran, kept, wall)
+
+
+def _engine(
+    todo: Sequence[RunJob], jobs: int | None, scheduler: Any, stop: Sequence[int]
+) -> Generator[dict[str, Any], None, None]:
+    """The outcomes of the runs ``todo`` on the engine chosen by ``jobs`` and ``scheduler``
+    (see :func:`run_sweep`), stopped by the requests ``stop``."""
+    if scheduler is not None:
+        return dask_outcomes(todo, scheduler, stop)
+    workers = jobs or os.cpu_count() or 1
+    if workers == 1:
+        return sequential_outcomes(todo)
+    return pool_outcomes(todo, min(workers, max(1, len(todo))), stop)
