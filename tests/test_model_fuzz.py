@@ -7,6 +7,7 @@ through :meth:`RobotModel.from_urdf`; XML entity-expansion bombs are refused fas
 
 from __future__ import annotations
 
+import copy
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -187,7 +188,7 @@ def structural_mutation(draw: st.DrawFn) -> bytes:
         elif action == "delete" and parent is not None:
             parent.remove(elem)
         elif action == "duplicate" and parent is not None:
-            parent.append(ET.fromstring(ET.tostring(elem)))
+            parent.append(copy.deepcopy(elem))  # no re-parse: an edit may make it ill-formed
         elif action == "move" and parent is not None:
             target = draw(st.sampled_from([e for e in root.iter() if e is not elem]))
             if elem not in target.iter():  # no cycle: target not inside elem
