@@ -149,6 +149,15 @@ def joint_limit_buffer(q: ArrayLike, lower: float, upper: float, buffer: float) 
         lower, upper: joint limits q_lowerLimit, q_upperLimit in rad.
         buffer: buffer length beta in rad (> 0, at most half the range).
     """
+    if np.ndim(q) == 0:  # one joint per step in the run loop: the same formulas, no arrays
+        x = float(q)
+        if x <= lower or x >= upper:
+            return 1.0
+        if x < lower + buffer:
+            return float(0.5 + 0.5 * np.sin(np.pi / buffer * (x - lower) + np.pi / 2))
+        if x > upper - buffer:
+            return float(0.5 + 0.5 * np.sin(np.pi / buffer * (x - (upper - buffer)) - np.pi / 2))
+        return 0.0
     q = np.asarray(q, dtype=float)
     f = 0.5 + 0.5 * np.sin(np.pi / buffer * (q - (upper - buffer)) - np.pi / 2)
     g = 0.5 + 0.5 * np.sin(np.pi / buffer * (q - lower) + np.pi / 2)

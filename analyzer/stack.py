@@ -8,6 +8,9 @@ key caches of solvers built once per stack shape.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 
 Level = tuple[str, ...]
 Stack = tuple[Level, ...]
@@ -40,12 +43,11 @@ def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float
     ``beta`` (clamped to [0, 1]) for a task only in ``new`` (inserted), ``1 - beta`` for a
     task only in ``old`` (removed), 1 for a task in both, 0 for a task in neither.
     """
+    return float(schedule_weight(name in stack_tasks(old), name in stack_tasks(new), beta))
+
+
+def schedule_weight(in_old: Any, in_new: Any, beta: float) -> Any:
+    """:func:`schedule_activation` from stack membership: bools, or bool arrays (one entry
+    per task, elementwise)."""
     b = min(max(float(beta), 0.0), 1.0)
-    in_old, in_new = name in stack_tasks(old), name in stack_tasks(new)
-    if in_old and in_new:
-        return 1.0
-    if in_new:
-        return b
-    if in_old:
-        return 1.0 - b
-    return 0.0
+    return np.where(in_new, np.where(in_old, 1.0, b), np.where(in_old, 1.0 - b, 0.0))

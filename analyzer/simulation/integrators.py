@@ -7,15 +7,19 @@ from typing import Any
 import numpy as np
 
 
-def integrate(setup: Any, q, dq, u, cmd, dt):
-    """Advance the state one period (zero-order hold of the command)."""
+def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
+    """Advance the state one period (zero-order hold of the command).
+
+    ``dynamics``: M(q) and h(q, dq) at this state when the caller has them (the task
+    Function evaluates the same expressions), else ``setup.dynamics`` evaluates them.
+    """
     case = setup.case
     if case.level == "velocity":
         return q + dt * u, u.copy()
     if case.level == "torque" and case.integrator == "rk4":
         return rk4_torque(setup, q, dq, cmd, dt)
     if case.level == "torque":
-        M, h = setup.dynamics(q, dq)
+        M, h = setup.dynamics(q, dq) if dynamics is None else dynamics
         u = np.linalg.solve(M, cmd - h)  # forward dynamics with the symbolic M, h
     if case.integrator == "euler":
         return q + dt * dq, dq + dt * u

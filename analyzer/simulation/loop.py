@@ -50,7 +50,7 @@ from analyzer.schedule import TIME_TOLERANCE
 from analyzer.simulation.integrators import integrate
 from analyzer.simulation.record import RunRecord
 from analyzer.simulation.setup import Setup, expand_stack, task_parameters, task_rows
-from analyzer.stack import Stack, level_of, schedule_activation
+from analyzer.stack import Stack, level_of, schedule_weight
 from analyzer.tasks import task_notes
 
 LOG_BATCH = 512
@@ -111,11 +111,19 @@ def logged_activation(
     state-driven task is fully active as soon as its activation is > 0 (Lee 2012
     eq. (33)) — so the log shows the 0/1 switching that makes abrupt runs chatter.
     """
-    h_state = activation.get(name, 1.0)
+    in_old, in_new = (any(name in level for level in s) for s in (old, new))
+    return float(applied_activation(in_old, in_new, beta, activation.get(name, 1.0), transition))
+
+
+def applied_activation(in_old: Any, in_new: Any, beta: float, h_state: Any, transition: str) -> Any:
+    """:func:`logged_activation` from the stack membership and the state-driven activation
+    ``h_state`` of one task (bools and a float) or of many (arrays, elementwise).
+
+    The schedule part is :func:`analyzer.stack.schedule_weight`.
+    """
     if transition == "abrupt":
-        in_new = any(name in level for level in new)
-        return 1.0 if in_new and h_state > 0.0 else 0.0
-    return schedule_activation(name, old, new, beta) * h_state
+        return np.where(np.logical_and(in_new, np.greater(h_state, 0.0)), 1.0, 0.0)
+    return schedule_weight(in_old, in_new, beta) * h_state
 
 
 # ------------------------------------------------------------------ native output
@@ -353,26 +361,35 @@ class _TaskBook:
             if lay.name in setup.split
         ]
         self.names = [lay.name for lay in self.layouts]
-        self._levels: dict[tuple[Stack, Stack], tuple[np.ndarray, np.ndarray]] = {}
+        self._levels: dict[tuple[Stack, Stack], tuple[np.ndarray, ...]] = {}
 
-    def levels(self, old: Stack, new: Stack) -> tuple[np.ndarray, np.ndarray]:
-        """Per task: its level (new stack first, else old, else -1) and whether it is in
-        the new stack (cached per pair of stacks)."""
+    def levels(self, old: Stack, new: Stack) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per task: its level (new stack first, else old, else -1), whether it is in the
+        new stack and whether it is in the old one (cached per pair of stacks)."""
         key = (old, new)
         if key not in self._levels:
             ln, lo = level_of(new), level_of(old)
             self._levels[key] = (
                 np.array([ln.get(n, lo.get(n, -1)) for n in self.names], dtype=int),
                 np.array([n in ln for n in self.names], dtype=bool),
+                np.array([n in lo for n in self.names], dtype=bool),
             )
         return self._levels[key]
+
+    def activations(
+        self, old: Stack, new: Stack, beta: float, activation: Mapping[str, float]
+    ) -> np.ndarray:
+        """:func:`logged_activation` of every task at once (same numbers)."""
+        _, in_new, in_old = self.levels(old, new)
+        h_state = np.array([activation.get(n, 1.0) for n in self.names], dtype=float)
+        return applied_activation(in_old, in_new, beta, h_state, self.setup.case.transition)
 
     @staticmethod
     def _box(r: np.ndarray, lo: np.ndarray, up: np.ndarray) -> np.ndarray:
         return np.maximum(lo - r, 0.0) + np.maximum(r - up, 0.0)
 
     def store(self, k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err) -> None:
-        rec, setup = self.record, self.setup
+        rec = self.record
         cols_v = self.value_cols
         rec.values[k, cols_v] = val
         rec.targets[k, cols_v] = tgt
@@ -381,7 +398,7 @@ class _TaskBook:
         rec.error_norms[k, cols] = np.sqrt(np.add.reduceat(err * err, self.dim_starts))
         viol = self._box(A @ u, lo, up)
         rec.residuals[k, cols] = np.sqrt(np.add.reduceat(viol * viol, self.row_starts))
-        level, in_new = self.levels(state.old, state.new)
+        level, in_new, _ = self.levels(state.old, state.new)
         rec.levels[k, cols] = level
         lc = res.level_commands
         trunc = np.full(len(cols), np.nan)
@@ -390,12 +407,7 @@ class _TaskBook:
             v = self._box(A @ np.asarray(lc).T, lo[:, None], up[:, None])
             per_level = np.sqrt(np.add.reduceat(v * v, self.row_starts, axis=0))
             trunc[usable] = per_level[usable, level[usable]]
-        transition = setup.case.transition
-        act = [
-            logged_activation(n, state.old, state.new, state.beta, activation, transition)
-            for n in self.names
-        ]
-        rec.activations[k, cols] = act
+        rec.activations[k, cols] = self.activations(state.old, state.new, state.beta, activation)
         for i, name, c_ns, c_s in self.split:
             trunc[i] = np.nan  # the controller sees only the sub-tasks
             self._store_split(k, name, c_ns, c_s, inp, rows, activation, u, res)
@@ -532,7 +544,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                         res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
                 step_time = (time.perf_counter_ns() - t0) * 1e-9
                 u = np.asarray(res.command, dtype=float)
-                ok = bool(res.found) and u.shape == (nq,) and bool(np.all(np.isfinite(u)))
+                ok = bool(res.found) and u.shape == (nq,) and bool(np.isfinite(u).all())
                 if ok:
                     cmd = M @ u + h if torque else u
                     last_cmd = cmd
@@ -568,7 +580,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     break
                 if k == steps:
                     break
-                q, dq = integrate(setup, q, dq, u, cmd, dt)
+                q, dq = integrate(setup, q, dq, u, cmd, dt, None if velocity else (M, h))
                 if k + 1 - written >= LOG_BATCH:
                     flush(k + 1)
                 bar.update(k)

@@ -143,7 +143,8 @@ class RunRecord:
         """
         rows = (self.q[k], self.dq[k], self.command[k], self.values[k], self.targets[k])
         rows += (self.errors[k], self.activations[k], self.error_norms[k], self.residuals[k])
-        return all(np.isfinite(r).all() for r in rows) and not np.isinf(self.truncated[k]).any()
+        finite = bool(np.isfinite(np.concatenate(rows)).all())
+        return finite and not np.isinf(self.truncated[k]).any()
 
     def task_messages(self, k: int) -> list[dict[str, Any]]:
         """The ``/analyzer/tasks`` entries of step k, in log order."""

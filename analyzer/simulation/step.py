@@ -432,7 +432,7 @@ class StepRunner:
             os.dup2(self._stderr, 2)
             sys.stderr = stderr
         u = out[0].copy()
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             return StepResult(u, False, f"{self.controller.solver}: non-finite command", nodes)
         level_commands = self.controller.level_commands(
             compiled, out[2].reshape(nodes, self.nq), inp.new, inp.mass_matrix, inp.bias
