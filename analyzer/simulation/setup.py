@@ -249,14 +249,7 @@ def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[s
         # a task weight w within its level scales its rows by sqrt(w): the level then
         # minimises sum_i w_i |slack_i|^2 while every row keeps its own feasible set
         sw = float(np.sqrt(task.weight))
-        if sw == 1.0:  # the same numbers, without three products
-            r = TaskRows(
-                lay.name, A[lay.rows].copy(), lo[lay.rows].copy(), up[lay.rows].copy(), lay.equality
-            )
-        else:
-            r = TaskRows(
-                lay.name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality
-            )
+        r = TaskRows(lay.name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
         if lay.signal is not None and task.activation is not None:
             activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
         if lay.name in setup.split:
