@@ -11,6 +11,8 @@ import json
 import os
 import signal
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
@@ -33,6 +35,22 @@ def stop(proc: subprocess.Popen, sig: int, *, group: bool) -> str:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
     return err.decode() if isinstance(err, bytes) else err
+
+
+def wait_until_ready(
+    proc: subprocess.Popen, ready: Callable[[], bool], what: str
+) -> list[psutil.Process]:
+    """Wait (at most 120 s) until ``ready()`` while ``proc`` runs; its child processes then.
+
+    Args:
+        what: the command's noun in the failure messages (``reproduce``, ``the sweep``).
+    """
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not ready():
+        time.sleep(0.05)
+    assert proc.poll() is None, f"{what} ended before it could be stopped"
+    assert ready(), f"the runs of {what} did not start in time"
+    return psutil.Process(proc.pid).children(recursive=True)
 
 
 def check_stopped(folder: Path, sig: int) -> dict:

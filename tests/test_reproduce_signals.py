@@ -11,12 +11,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import psutil
 import pytest
-from signal_checks import check_no_survivors, check_stopped, stop
+from signal_checks import check_no_survivors, check_stopped, stop, wait_until_ready
 
 from analyzer.errors import ReproductionInterrupted
 from analyzer.reproduce import DONE, NOT_RUN, STOPPED, interruption
@@ -67,12 +66,7 @@ def wait_until_running(proc: subprocess.Popen, out: Path, long: list[str], done:
             (out / c / "metrics.json").is_file() for c in done
         )
 
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None and not ready():
-        time.sleep(0.05)
-    assert proc.poll() is None, "reproduce ended before it could be stopped"
-    assert ready(), "the cases did not start in time"
-    return psutil.Process(proc.pid).children(recursive=True)
+    return wait_until_ready(proc, ready, "reproduce")
 
 
 def check_no_report_and_no_survivors(out: Path, children: list[psutil.Process]) -> None:

@@ -14,12 +14,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import psutil
 import pytest
-from signal_checks import check_no_survivors, check_stopped, stop
+from signal_checks import check_no_survivors, check_stopped, stop, wait_until_ready
 
 from analyzer.errors import SweepInterrupted
 from analyzer.sweep import expand, load_spec, parse_set, run_sweep, runner
@@ -71,12 +70,7 @@ def wait_until_running(
         )
         return logging and set(finished) <= set(table_rows(sweep_dir))
 
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None and not ready():
-        time.sleep(0.05)
-    assert proc.poll() is None, "the sweep ended before it could be stopped"
-    assert ready(), "the runs did not start in time"
-    return psutil.Process(proc.pid).children(recursive=True)
+    return wait_until_ready(proc, ready, "the sweep")
 
 
 def table_rows(sweep_dir: Path) -> dict[str, dict]:

@@ -237,15 +237,21 @@ def schedule_roles(old: Stack, new: Stack, swap: str = PAPER) -> dict[str, str]:
     if swap == NEW_ORDER:
         for t in kept:
             roles[t] = ARRIVE if rises(t) else LEAVE if sinks(t) else KEEP
-        for level in new:
-            if any(roles[t] != LEAVE for t in level):
-                roles.update({t: KEEP for t in level if roles[t] == LEAVE and t in lo})
-        return roles
+        return _keep_in_shared_levels(roles, new, LEAVE, lo)
     for t in kept:
         roles[t] = LEAVE if sinks(t) else ARRIVE if rises(t) else KEEP
-    for level in old:
-        if any(roles[t] != ARRIVE for t in level):
-            roles.update({t: KEEP for t in level if roles[t] == ARRIVE and t in ln})
+    return _keep_in_shared_levels(roles, old, ARRIVE, ln)
+
+
+def _keep_in_shared_levels(
+    roles: dict[str, str], levels: Stack, moved: str, present: Mapping[str, int]
+) -> dict[str, str]:
+    """In every level of ``levels`` that holds a task whose role is not ``moved``, the
+    tasks of role ``moved`` that are in ``present`` (the other stack) keep their rows
+    (role KEEP); ``roles`` is updated and returned."""
+    for level in levels:
+        if any(roles[t] != moved for t in level):
+            roles.update({t: KEEP for t in level if roles[t] == moved and t in present})
     return roles
 
 
