@@ -18,8 +18,9 @@ The ``target`` key of a task table is one of
     task, in its ``axes`` order; the first three entries of a joint target).
 
 Every target is a frozen dataclass with ``reference(t, x0) -> (x, xd, xdd)`` (numpy arrays
-of the task dimension, units of the task value per s^0, s^1, s^2). Derivatives are
-analytic.
+of the task dimension, units of the task value per s^0, s^1, s^2) and ``steady_span(t)``:
+the closed interval around ``t`` over which the reference does not change (None while it
+moves), which lets the run loop skip evaluating it. Derivatives are analytic.
 """
 
 from __future__ import annotations
@@ -39,6 +40,18 @@ from analyzer.errors import CaseError
 Reference = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(x_d, ẋ_d, ẍ_d) of one target at one instant."""
 
+Span = tuple[float, float]
+"""A closed time interval ``(t_lo, t_hi)`` in s over which a reference is constant: every
+time in it gives bit-identical numbers (``steady_span`` of a target, for caching)."""
+
+ALWAYS: Span = (-math.inf, math.inf)
+
+
+def _before(t: float) -> float:
+    """The largest float below ``t``: the closed end of "every time before t"."""
+    return math.nextafter(t, -math.inf)
+
+
 # ------------------------------------------------------------------------------ targets
 
 
@@ -56,6 +69,10 @@ class Constant:
         """(x_d, 0, 0)."""
         x = _array(self.value, x0)
         return x, np.zeros_like(x), np.zeros_like(x)
+
+    def steady_span(self, t: float) -> Span:
+        """Constant at every time."""
+        return ALWAYS
 
 
 @dataclass(frozen=True)
@@ -85,6 +102,19 @@ class Line:
             h, rate, accel = profile_value(self.profile, (t - self.start) / self.duration)
             rate, accel = rate / self.duration, accel / self.duration**2
         return a + (b - a) * h, (b - a) * rate, (b - a) * accel
+
+    def steady_span(self, t: float) -> Span | None:
+        """Before the move (h = 0) and after it (h = 1) the reference is constant.
+
+        Decided on the same expression ``(t - start) / duration`` as :meth:`reference`
+        (monotone in t under rounding), so every time of the span gives the same bits.
+        """
+        if self.duration <= 0.0:  # a step at start
+            return (t, math.inf) if t >= self.start else (-math.inf, _before(self.start))
+        s = (t - self.start) / self.duration
+        if s >= 1.0:
+            return (t, math.inf)
+        return (-math.inf, self.start) if s <= 0.0 else None
 
 
 @dataclass(frozen=True)
@@ -148,6 +178,10 @@ class Ellipse:
         tangent[self.plane[0]] = -self.radii[0] * math.sin(theta)
         tangent[self.plane[1]] = self.radii[1] * math.cos(theta)
         return center + cos_part + sin_part, omega * tangent, -(omega**2) * (cos_part + sin_part)
+
+    def steady_span(self, t: float) -> Span | None:
+        """At rest (θ = phase) before ``start``, moving from it on."""
+        return (-math.inf, _before(self.start)) if t < self.start else None
 
 
 Target = Constant | Line | Ellipse

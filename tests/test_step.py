@@ -140,6 +140,45 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
     np.testing.assert_array_equal(step.qp_count, reference.qp_count)
     scale = max(1.0, float(np.abs(reference.command).max()))
     np.testing.assert_allclose(step.command, reference.command, rtol=0.0, atol=1e-9 * scale)
+    # the compiled step's residuals (inside the Function) follow the reference path's
+    # (numpy, from its command and level commands) up to the commands' difference
+    for name_, task in reference.tasks.items():
+        for field in ("residual", "truncated_residual"):
+            expected, got = getattr(task, field), getattr(step.tasks[name_], field)
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(expected), err_msg=field)
+            np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-7, err_msg=field)
+
+
+@pytest.mark.parametrize("name", PAPER_HQP_CASES)
+def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str) -> None:
+    """On every plan of the schedule (state held): the residuals the compiled step returns
+    == |distance of A u to [lower, upper]| per task, computed here in numpy from the
+    controller's command and level commands of the same step (scipy-free, by hand)."""
+    setup = prepare(compressed_case(name, 0.4))
+    if setup.split:
+        pytest.skip("singular split: the run keeps the controller's fused path")
+    q, dq = held_state(setup.case)
+    controller = hqp_controller(setup, mode="fused")
+    loop = open_loop(setup, solver=controller.solver)
+    with StepRunner(setup) as runner:
+        for k in sample_steps(loop.plan):
+            t = k * setup.case.dt
+            inp = step_input(setup, t, q, dq)
+            got = runner(inp, task_parameters(setup, t))
+            expected = controller.step(inp)
+            assert got.found and expected.found
+            out = setup.task_eval(q, dq, task_parameters(setup, t))
+            A, lo, up = out[0], out[1], out[2]
+            for column, u in enumerate((expected.command, *expected.level_commands)):
+                for i, lay in enumerate(setup.layouts):
+                    r = A[lay.rows] @ u
+                    gap = np.maximum(lo[lay.rows] - r, 0.0) + np.maximum(r - up[lay.rows], 0.0)
+                    assert abs(got.task_residuals[i, column] - np.linalg.norm(gap)) < 1e-8, (
+                        k,
+                        lay.name,
+                        column,
+                    )
+            assert got.task_residuals.shape == (len(setup.layouts), 1 + len(inp.new))
 
 
 def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(

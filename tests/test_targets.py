@@ -166,3 +166,41 @@ def test_bad_targets_name_the_key(value, key, words):
     assert message.startswith("case.toml: ")
     assert key in message
     assert words in message
+
+
+STEADY_TARGETS = [
+    [1.0, 2.0, 3.0],
+    "initial",
+    {"type": "relative", "offset": [0.1, 0.0, -0.05], "start": 0.3, "duration": 0.7},
+    {"type": "relative", "offset": [0.1, 0.2, 0.3], "start": 0.4, "duration": 0.0},
+    {"type": "line", "to": [0.0, 0.1, 0.2], "start": 0.1, "duration": 0.3, "profile": "tanh"},
+    {"type": "ellipse", "radii": [0.2, 0.1], "plane": "xy", "period": 2.0, "start": 0.5},
+]
+
+
+@pytest.mark.parametrize("value", STEADY_TARGETS, ids=lambda v: str(v)[:40])
+def test_steady_span_holds_the_same_bits_and_ends_where_the_reference_moves(value):
+    """Every time inside a target's steady span gives the reference at t bit for bit; a
+    time just outside a (bounded) span gives another reference."""
+    target = parse(value)
+    rng = np.random.default_rng(0)
+    times = np.concatenate([np.arange(0.0, 2.0, 1e-3), rng.uniform(-1.0, 3.0, 200)])
+    spans = 0
+    for t in times:
+        span = target.steady_span(float(t))
+        if span is None:
+            continue
+        spans += 1
+        lo, hi = span
+        assert lo <= t <= hi
+        here = np.concatenate(target.reference(float(t), X0))
+        inside = rng.uniform(max(lo, -5.0), min(hi, 5.0), 5)
+        for s in (*inside, *(x for x in (lo, hi) if math.isfinite(x))):
+            assert np.array_equal(np.concatenate(target.reference(float(s), X0)), here)
+    assert spans > 0
+    moving = [float(t) for t in times if target.steady_span(float(t)) is None]
+    for t in moving[:50]:  # the reference moves there: a nearby time differs
+        a = np.concatenate(target.reference(t, X0))
+        b = np.concatenate(target.reference(t + 1e-3, X0))
+        c = np.concatenate(target.reference(t - 1e-3, X0))
+        assert not (np.array_equal(a, b) and np.array_equal(a, c))

@@ -110,6 +110,12 @@ class StepResult:
         extras: anything else worth logging (per-level slacks, iteration counts, ...).
         retries: times the step was solved again from a cold start after a failed
             (hot-started) solve; ``found`` and ``status`` are those of the last attempt.
+        task_residuals: when the step computed them itself (the compiled step of
+            :mod:`analyzer.simulation.step`), the residuals of every task of the case, in
+            the order of its task Function, shape (n_tasks, 1 + len(new)): column 0 for
+            the command, column 1 + i for the cascade truncated at level i of
+            ``StepInput.new`` (``level_commands`` may then be empty); None: the run
+            computes them from ``command`` and ``level_commands``.
     """
 
     command: np.ndarray
@@ -119,6 +125,7 @@ class StepResult:
     level_commands: tuple[np.ndarray, ...] = ()
     extras: Mapping[str, Any] = field(default_factory=dict)
     retries: int = 0
+    task_residuals: np.ndarray | None = None
 
 
 class Controller(Protocol):

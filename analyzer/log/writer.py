@@ -479,27 +479,28 @@ class RunLogger:
         t0 = time.perf_counter()
         self._check_open()
         dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
-        level = record.level
-        for k in range(start, stop):
-            ns = record.ns[k]
-            for key, msg in step_messages(
-                ns,
-                float(record.t[k]),
-                record.q[k],
-                record.dq[k],
-                record.command[k],
-                level,
-                record.task_messages(k),
-                record.stack_lists[k],
-                float(record.step_time_s[k]),
-                int(record.qp_count[k]),
-                record.status[k],
-                bool(record.found[k]),
-                bool(record.first_call[k]),
-                int(record.qp_retries[k]),
-            ):
-                self._log(key, dumps(msg, option=opt), ns)
-            self._write_tf(ns, record.q[k])
+        level, channels = record.level, self._channels
+        with self._io(f"the messages of steps {start} to {stop - 1}"):  # once per batch
+            for k in range(start, stop):
+                ns = int(record.ns[k])
+                for key, msg in step_messages(
+                    ns,
+                    float(record.t[k]),
+                    record.q[k],
+                    record.dq[k],
+                    record.command[k],
+                    level,
+                    record.task_messages(k),
+                    record.stack_lists[k],
+                    float(record.step_time_s[k]),
+                    int(record.qp_count[k]),
+                    record.status[k],
+                    bool(record.found[k]),
+                    bool(record.first_call[k]),
+                    int(record.qp_retries[k]),
+                ):
+                    channels[key].log(dumps(msg, option=opt), log_time=ns)
+                self._write_tf(ns, record.q[k])
         self.steps += stop - start
         self.log_time_s += time.perf_counter() - t0
 

@@ -48,8 +48,8 @@ from analyzer.errors import STOP_SIGNALS, AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE
 from analyzer.simulation.integrators import integrate
-from analyzer.simulation.record import RunRecord
-from analyzer.simulation.setup import Setup, expand_stack, task_parameters, task_rows
+from analyzer.simulation.record import RunRecord, box_violation
+from analyzer.simulation.setup import ParameterCache, Setup, expand_stack, task_rows
 from analyzer.stack import Stack, level_of, schedule_weight
 from analyzer.tasks import task_notes
 
@@ -362,6 +362,12 @@ class _TaskBook:
         ]
         self.names = [lay.name for lay in self.layouts]
         self._levels: dict[tuple[Stack, Stack], tuple[np.ndarray, ...]] = {}
+        self._weights: dict[tuple[Stack, Stack, float], np.ndarray] = {}
+        self._truncation: dict[tuple[Stack, Stack, int], tuple[np.ndarray, np.ndarray]] = {}
+        # tasks with a state-driven activation (the others' h is 1): indices and names
+        self.state_names = [n for n in self.names if setup.tasks[n].activation is not None]
+        self.state_index = np.array([self.names.index(n) for n in self.state_names], dtype=int)
+        self.nan_tasks = np.full(len(self.names), np.nan)
 
     def levels(self, old: Stack, new: Stack) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per task: its level (new stack first, else old, else -1), whether it is in the
@@ -379,14 +385,35 @@ class _TaskBook:
     def activations(
         self, old: Stack, new: Stack, beta: float, activation: Mapping[str, float]
     ) -> np.ndarray:
-        """:func:`logged_activation` of every task at once (same numbers)."""
-        _, in_new, in_old = self.levels(old, new)
-        h_state = np.array([activation.get(n, 1.0) for n in self.names], dtype=float)
-        return applied_activation(in_old, in_new, beta, h_state, self.setup.case.transition)
+        """:func:`logged_activation` of every task at once (same numbers).
 
-    @staticmethod
-    def _box(r: np.ndarray, lo: np.ndarray, up: np.ndarray) -> np.ndarray:
-        return np.maximum(lo - r, 0.0) + np.maximum(r - up, 0.0)
+        The schedule part is cached per (stacks, β) (β is constant outside transitions);
+        only the state-driven tasks' entries are computed per step.
+        """
+        transition = self.setup.case.transition
+        key = (old, new, beta)
+        weights = self._weights.get(key)
+        if weights is None:
+            _, in_new, in_old = self.levels(old, new)
+            weights = applied_activation(in_old, in_new, beta, np.ones(len(self.names)), transition)
+            self._weights[key] = weights
+        out = weights.copy()
+        if self.state_names:
+            _, in_new, in_old = self.levels(old, new)
+            at = self.state_index
+            h_state = np.array([activation.get(n, 1.0) for n in self.state_names], dtype=float)
+            out[at] = applied_activation(in_old[at], in_new[at], beta, h_state, transition)
+        return out
+
+    def truncation(self, old: Stack, new: Stack, n_levels: int) -> tuple[np.ndarray, np.ndarray]:
+        """The tasks whose truncated residual is defined (in the new stack, at a level the
+        step solved) and the column of their level, cached per (stacks, levels solved)."""
+        key = (old, new, n_levels)
+        if key not in self._truncation:
+            level, in_new, _ = self.levels(old, new)
+            usable = np.flatnonzero(in_new & (level >= 0) & (level < n_levels))
+            self._truncation[key] = (usable, level[usable])
+        return self._truncation[key]
 
     def store(self, k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err) -> None:
         rec = self.record
@@ -396,17 +423,20 @@ class _TaskBook:
         rec.errors[k, cols_v] = err
         cols = self.columns
         rec.error_norms[k, cols] = np.sqrt(np.add.reduceat(err * err, self.dim_starts))
-        viol = self._box(A @ u, lo, up)
-        rec.residuals[k, cols] = np.sqrt(np.add.reduceat(viol * viol, self.row_starts))
-        level, in_new, _ = self.levels(state.old, state.new)
+        level, _, _ = self.levels(state.old, state.new)
         rec.levels[k, cols] = level
-        lc = res.level_commands
-        trunc = np.full(len(cols), np.nan)
-        usable = in_new & (level >= 0) & (level < len(lc))
-        if usable.any():
-            v = self._box(A @ np.asarray(lc).T, lo[:, None], up[:, None])
-            per_level = np.sqrt(np.add.reduceat(v * v, self.row_starts, axis=0))
-            trunc[usable] = per_level[usable, level[usable]]
+        # per task: the residual of the command (column 0), then of each level's command
+        per_column = res.task_residuals
+        if per_column is None:  # one product for every column
+            lc = res.level_commands
+            commands = np.column_stack((u, *lc)) if lc else u[:, None]
+            v = box_violation(A @ commands, lo[:, None], up[:, None])
+            per_column = np.sqrt(np.add.reduceat(v * v, self.row_starts, axis=0))
+        rec.residuals[k, cols] = per_column[:, 0]
+        trunc = self.nan_tasks.copy()
+        usable, at = self.truncation(state.old, state.new, per_column.shape[1] - 1)
+        if usable.size:
+            trunc[usable] = per_column[usable, at + 1]
         rec.activations[k, cols] = self.activations(state.old, state.new, state.beta, activation)
         for i, name, c_ns, c_s in self.split:
             trunc[i] = np.nan  # the controller sees only the sub-tasks
@@ -430,10 +460,10 @@ class _TaskBook:
             r = rows[sub]
             level = levels_new.get(sub, levels_old.get(sub, -1))
             rec.levels[k, col] = level
-            rec.residuals[k, col] = np.linalg.norm(self._box(r.A @ u, r.lower, r.upper)) / sw
+            rec.residuals[k, col] = np.linalg.norm(box_violation(r.A @ u, r.lower, r.upper)) / sw
             trunc = np.nan
             if 0 <= level < len(res.level_commands) and sub in levels_new:
-                v = self._box(r.A @ res.level_commands[level], r.lower, r.upper)
+                v = box_violation(r.A @ res.level_commands[level], r.lower, r.upper)
                 trunc = np.linalg.norm(v) / sw
             rec.truncated[k, col] = trunc
             rec.activations[k, col] = logged_activation(
@@ -468,6 +498,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     stopped, stop_reason = False, ""
     record = RunRecord(steps + 1, nq, logged_tasks(setup), case.level)
     book = _TaskBook(setup, record)
+    task_parameters = ParameterCache(setup)
     expanded: dict[Stack, Stack] = {}
     written = 0
 
@@ -513,7 +544,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                         f"{ev.kind}: {_fmt(ev.old)} -> {_fmt(ev.new)} over "
                         f"{ev.duration:g} s ({ev.profile})",
                     )
-                p = task_parameters(setup, t)
+                p = task_parameters(t)
                 out = setup.task_eval(q, dq, p)
                 A, lo, up, val, tgt, err, sig = out[:7]
                 rows, activation = task_rows(setup, A, lo, up, sig)

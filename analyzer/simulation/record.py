@@ -24,6 +24,13 @@ from analyzer.log.reader import LoggedEvent, RunData, TaskSeries
 from analyzer.stack import Stack
 
 
+def box_violation(r: Any, lower: Any, upper: Any, maximum: Any = np.maximum) -> Any:
+    """Componentwise distance of ``r`` to the box [lower, upper] (0 inside): the rows of a
+    task's residual, ``|box_violation(A u, lower, upper)|`` (the priority-violation
+    metric's quantity). Numpy arrays, or CasADi expressions with ``maximum = ca.fmax``."""
+    return maximum(lower - r, 0.0) + maximum(r - upper, 0.0)
+
+
 def _first_rows(series: TaskSeries, k: int) -> TaskSeries:
     """The first ``k`` rows of every array of ``series`` (views, no copy)."""
     return TaskSeries(*(getattr(series, f.name)[:k] for f in fields(TaskSeries)))

@@ -7,6 +7,7 @@ evaluation; it writes nothing, so a bad case fails before any result folder exis
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -271,3 +272,27 @@ def task_parameters(setup: Setup, t: float) -> np.ndarray:
     """The parameter vector p of the case's task Function at time ``t`` (s)."""
     parts = [setup.tasks[lay.name].parameters(t, setup.x0[lay.name]) for lay in setup.layouts]
     return np.concatenate(parts) if parts else np.zeros(0)
+
+
+class ParameterCache:
+    """:func:`task_parameters` for a run: a task's part of p is evaluated again only when
+    ``t`` leaves the span over which it is constant (``Task.steady_span``), so the targets
+    of a run are evaluated on the steps where they move. Same numbers as
+    :func:`task_parameters` at every ``t`` (in any order).
+    """
+
+    def __init__(self, setup: Setup) -> None:
+        self._tasks = [(setup.tasks[lay.name], setup.x0[lay.name]) for lay in setup.layouts]
+        ends = np.cumsum([0] + [task.n_params for task, _ in self._tasks])
+        self._slices = [slice(int(a), int(b)) for a, b in itertools.pairwise(ends)]
+        self._p = np.zeros(int(ends[-1]))
+        self._spans: list[tuple[float, float] | None] = [None] * len(self._tasks)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """p at time ``t`` (s), a new array."""
+        for i, (task, x0) in enumerate(self._tasks):
+            span = self._spans[i]
+            if span is None or not span[0] <= t <= span[1]:
+                self._p[self._slices[i]] = task.parameters(t, x0)
+                self._spans[i] = task.steady_span(t)
+        return self._p.copy()

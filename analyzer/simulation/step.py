@@ -205,7 +205,13 @@ class StepFunction:
     """
 
     def __init__(
-        self, setup: Setup, compiled: Any, name: str, tasks: ca.Function | None = None
+        self,
+        setup: Setup,
+        compiled: Any,
+        name: str,
+        tasks: ca.Function | None = None,
+        *,
+        residuals: bool = False,
     ) -> None:
         if compiled.mode != "fused":
             raise AnalyzerError(f"step {name!r}: expected a fused plan, got mode {compiled.mode!r}")
@@ -251,13 +257,33 @@ class StepFunction:
             ca.vec(A_plan), lo_plan, up_plan, w, ca.vec(M), h
         )
         command = ca.mtimes(M, u) + h if setup.case.level == "torque" else u
-        self.function = ca.Function(
-            name,
-            [q, dq, p, w],
-            [u, command, node_u, node_slack, output_slack, *out[3:7]],
-            list(STEP_INPUTS),
-            list(STEP_OUTPUTS),
-        )
+        outputs = [u, command, node_u, node_slack, output_slack, *out[3:7]]
+        names = list(STEP_OUTPUTS)
+        if residuals:
+            torque = setup.case.level == "torque"
+            free = ca.solve(M, -h) if torque else ca.MX.zeros(nq)
+            commands = ca.horzcat(u, ca.reshape(node_u, nq, len(compiled.nodes)), free)
+            outputs.append(task_residuals(setup, A, lo, up, commands))
+            names.append("residuals")
+        self.function = ca.Function(name, [q, dq, p, w], outputs, list(STEP_INPUTS), names)
+
+
+def task_residuals(setup: Setup, A: ca.MX, lo: ca.MX, up: ca.MX, commands: ca.MX) -> ca.MX:
+    """Residual of every task of the case (rows of ``setup.layouts``) for each column of
+    ``commands`` (nq, n): the Euclidean distance of its rows ``A u`` to the box [lo, up]
+    (unscaled rows: task units), shape (n_tasks, n). The same quantity as the run's
+    numpy residuals (:func:`analyzer.simulation.record.box_violation`)."""
+    from analyzer.simulation.record import box_violation
+
+    n = commands.shape[1]
+    violation = box_violation(
+        ca.mtimes(A, commands), ca.repmat(lo, 1, n), ca.repmat(up, 1, n), maximum=ca.fmax
+    )
+    rows = A.shape[0]
+    select = np.zeros((len(setup.layouts), rows))  # task i sums its rows
+    for i, lay in enumerate(setup.layouts):
+        select[i, lay.rows] = 1.0
+    return ca.sqrt(ca.mtimes(ca.DM(select), violation * violation))
 
 
 def step_evaluator(step: StepFunction, *, codegen: bool = False) -> CompiledEvaluator:
@@ -327,6 +353,7 @@ class StepRunner:
         self.nq = setup.model.nq
         self._tasks = setup.task_eval.function
         self._steps: dict[Any, tuple[CompiledEvaluator, dict[str, Any]]] = {}
+        self._columns: dict[tuple[Any, Stack], list[int]] = {}
         self._built = 0
         self._quiet_text = io.StringIO()  # CasADi's messages, written through sys.stderr
         self._quiet = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close()); native fd 2
@@ -370,7 +397,8 @@ class StepRunner:
     def _entry(self, compiled: Any) -> tuple[CompiledEvaluator, dict[str, Any]]:
         """The evaluator and the (shared, read-only) extras of ``compiled``'s step."""
         if compiled not in self._steps:
-            step = StepFunction(self.setup, compiled, f"run_step_{self._built}", self._tasks)
+            name = f"run_step_{self._built}"
+            step = StepFunction(self.setup, compiled, name, self._tasks, residuals=True)
             extras = {
                 "solver": self.controller.solver,
                 "mode": "step",
@@ -401,6 +429,7 @@ class StepRunner:
         if fresh is None:
             return result
         del self._steps[compiled]
+        self._columns = {key: c for key, c in self._columns.items() if key[0] is not compiled}
         retried = self._solve(fresh, inp, p, weights)
         extras = {**retried.extras, "hot_start_status": result.status}
         return replace(retried, extras=extras, retries=1)
@@ -434,10 +463,19 @@ class StepRunner:
         u = out[0].copy()
         if not np.isfinite(u).all():
             return StepResult(u, False, f"{self.controller.solver}: non-finite command", nodes)
-        level_commands = self.controller.level_commands(
-            compiled, out[2].reshape(nodes, self.nq), inp.new, inp.mass_matrix, inp.bias
-        )
-        return StepResult(u, True, "ok", nodes, level_commands, extras)
+        residuals = out[len(STEP_OUTPUTS)][:, self._residual_columns(compiled, inp.new)]
+        return StepResult(u, True, "ok", nodes, (), extras, task_residuals=residuals)
+
+    def _residual_columns(self, compiled: Any, new: Stack) -> list[int]:
+        """Columns of the step's residual output for the command and each level of ``new``:
+        0, then 1 + the QP of the level, or the last column (the free command) before any
+        level is solved (:meth:`HQPController.level_nodes`)."""
+        key = (compiled, new)
+        if key not in self._columns:
+            free = 1 + len(compiled.nodes)
+            nodes = self.controller.level_nodes(compiled, new)
+            self._columns[key] = [0] + [free if n is None else 1 + n for n in nodes]
+        return self._columns[key]
 
     def _failure(self, compiled: Any, exc: RuntimeError) -> str:
         """The status of the QP named in the evaluation error, else the error's last line."""

@@ -37,7 +37,7 @@ import numpy as np
 
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError, did_you_mean
-from analyzer.targets import Target
+from analyzer.targets import ALWAYS, Span, Target
 from analyzer.tasks.keys import (
     COMMON_KEYS,
     DEFAULT_GAIN,
@@ -307,6 +307,18 @@ class Task:
     def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
         """Numbers for p at time ``t`` (s); ``x0`` is the task value at the initial state."""
         return np.zeros(0)
+
+    def steady_span(self, t: float) -> Span | None:
+        """The closed time interval around ``t`` (s) over which :meth:`parameters` gives the
+        same numbers, or None (they change at ``t``): the run loop evaluates them again only
+        outside it.
+
+        A task's parameters depend on time through its ``target`` field (a reference of
+        :mod:`analyzer.targets`) only; a task without one is constant. A task type whose
+        parameters depend on time otherwise must override this.
+        """
+        target = getattr(self, "target", None)
+        return ALWAYS if target is None else target.steady_span(t)
 
     def activation_value(self, signal: float) -> float:
         """State-driven activation in [0, 1] (1.0 when the task declares none)."""

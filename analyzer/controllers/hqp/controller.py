@@ -394,6 +394,23 @@ class HQPController:
             return False, f"{self.solver}: non-finite command"
         return True, "ok"
 
+    def level_nodes(self, compiled: CompiledPlan, new: Stack) -> tuple[int | None, ...]:
+        """For each level of the nominal ``new`` stack, the QP (index in solve order) whose
+        solution is the command truncated at that level; None before any level is solved
+        (the unconstrained minimiser of the damping). Cached per (plan, stack)."""
+        key = (compiled, new)
+        if key not in self._level_nodes:
+            plan: Plan = compiled.plan
+            output = plan.cascade(plan.output)
+            where = {b.task: i for i, level in enumerate(output.levels) for b in level}
+            chain = compiled.engine.chains[plan.output]
+            nodes, deepest = [], -1
+            for level in new:
+                deepest = max([deepest, *(where[t] for t in level if t in where)])
+                nodes.append(chain[deepest] if deepest >= 0 else None)
+            self._level_nodes[key] = tuple(nodes)
+        return self._level_nodes[key]
+
     def level_commands(
         self,
         compiled: CompiledPlan,
@@ -410,20 +427,9 @@ class HQPController:
             new: the nominal new stack of the step.
             D, e: mass matrix and bias at the torque level (None elsewhere).
         """
-        key = (compiled, new)
-        if key not in self._level_nodes:
-            plan: Plan = compiled.plan
-            output = plan.cascade(plan.output)
-            where = {b.task: i for i, level in enumerate(output.levels) for b in level}
-            chain = compiled.engine.chains[plan.output]
-            nodes, deepest = [], -1
-            for level in new:
-                deepest = max([deepest, *(where[t] for t in level if t in where)])
-                nodes.append(chain[deepest] if deepest >= 0 else None)
-            self._level_nodes[key] = tuple(nodes)
         free = None  # no level solved yet: the unconstrained minimiser of the damping
         out = []
-        for node in self._level_nodes[key]:
+        for node in self.level_nodes(compiled, new):
             if node is not None:
                 out.append(node_commands[node].copy())
             else:
