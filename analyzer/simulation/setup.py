@@ -7,7 +7,9 @@ evaluation; it writes nothing, so a bad case fails before any result folder exis
 
 from __future__ import annotations
 
+import functools
 import itertools
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,6 +51,11 @@ class Setup:
     dynamics: CompiledEvaluator | None
     x0: dict[str, np.ndarray]
     split: dict[str, Any] = field(default_factory=dict)
+
+    @functools.cached_property
+    def row_specs(self) -> dict[str, tuple[TaskLayout, float]]:
+        """Per task (case order): its layout and sqrt(weight) (the scale of its rows)."""
+        return {lay.name: (lay, math.sqrt(self.tasks[lay.name].weight)) for lay in self.layouts}
 
 
 def prepare(case: Case, *, codegen: bool = True) -> Setup:
@@ -242,30 +249,63 @@ def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
     )
 
 
-def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[str, float]]:
-    rows: dict[str, TaskRows] = {}
+class StepRows(Mapping[str, TaskRows]):
+    """The :class:`TaskRows` of every task at one step, by name, each built on first access.
+
+    A task weight w within its level scales its rows by sqrt(w): the level then minimises
+    sum_i w_i |slack_i|^2 while every row keeps its own feasible set. The step's stacked
+    rows are copied at construction (the evaluator reuses its output arrays), so the
+    mapping stays valid after the step; a task's rows are sliced and scaled only when a
+    consumer reads them (the compiled step reads only their shapes).
+    """
+
+    def __init__(self, setup: Setup, A: np.ndarray, lo: np.ndarray, up: np.ndarray) -> None:
+        self._specs = setup.row_specs
+        self._A, self._lo, self._up = A.copy(order="K"), lo.copy(), up.copy()
+        self._built: dict[str, TaskRows] = {}
+
+    def __getitem__(self, name: str) -> TaskRows:
+        rows = self._built.get(name)
+        if rows is None:
+            lay, sw = self._specs[name]  # KeyError for an unknown task, as a dict
+            sl = lay.rows
+            A, lo, up = sw * self._A[sl], sw * self._lo[sl], sw * self._up[sl]
+            rows = TaskRows(name, A, lo, up, lay.equality)
+            self._built[name] = rows
+        return rows
+
+    def __iter__(self):
+        return iter(self._specs)
+
+    def __len__(self) -> int:
+        return len(self._specs)
+
+
+def task_rows(setup: Setup, A, lo, up, sig) -> tuple[Mapping[str, TaskRows], dict[str, float]]:
+    """The rows of every task at a step (:class:`StepRows`, scaled by sqrt(weight)) and the
+    state-driven activations; a task split by its singular directions (Kim 2019 eq. (20)-(22))
+    adds the rows of its sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``."""
     activation: dict[str, float] = {}
     for lay in setup.layouts:
         task = setup.tasks[lay.name]
-        # a task weight w within its level scales its rows by sqrt(w): the level then
-        # minimises sum_i w_i |slack_i|^2 while every row keeps its own feasible set
-        sw = float(np.sqrt(task.weight))
-        r = TaskRows(lay.name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
         if lay.signal is not None and task.activation is not None:
             activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
-        if lay.name in setup.split:
-            from analyzer.activation import manipulability_activation
-            from analyzer.tasks.singular_split import manipulability, split_singular
+    rows = StepRows(setup, A, lo, up)
+    if not setup.split:
+        return rows, activation
+    from analyzer.activation import manipulability_activation
+    from analyzer.tasks.singular_split import manipulability, split_singular
 
-            spec = setup.split[lay.name]
-            (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
-            rows[f"{lay.name}.ns"] = TaskRows(f"{lay.name}.ns", a_ns, l_ns, u_ns, lay.equality)
-            rows[f"{lay.name}.s"] = TaskRows(f"{lay.name}.s", a_s, l_s, u_s, lay.equality)
-            activation[f"{lay.name}.s"] = float(
-                manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
-            )
-        rows[lay.name] = r
-    return rows, activation
+    every = dict(rows)
+    for name, spec in setup.split.items():
+        r = every[name]
+        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
+        every[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, r.equality)
+        every[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, r.equality)
+        activation[f"{name}.s"] = float(
+            manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
+        )
+    return every, activation
 
 
 def task_parameters(setup: Setup, t: float) -> np.ndarray:
