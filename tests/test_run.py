@@ -269,14 +269,14 @@ def test_singularity_cases_run_on_qpoases_without_a_failed_step(name):
     assert metrics["qp_retries"]["recovered"] == metrics["qp_retries"]["count"]
 
 
-@pytest.mark.parametrize("name", ["joint_limit_hqp", "singularity_hqp", "planar_insertion_idv"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "cases").glob("*.toml")))
 def test_parameter_cache_gives_the_parameters_of_every_time(name):
     """The run loop's cached task parameters equal task_parameters bit for bit, over a
     run's times in order (moving and steady targets) and at random times."""
     from analyzer.case import load_case
     from analyzer.simulation.setup import ParameterCache, task_parameters
 
-    setup = prepare(load_case(name))
+    setup = prepare(load_case(ROOT / "cases" / f"{name}.toml"), codegen=False)
     cache = ParameterCache(setup)
     dt, end = setup.case.dt, setup.case.duration
     rng = np.random.default_rng(1)

@@ -67,30 +67,45 @@ def color_msg(rgba: Sequence[float] | None) -> dict[str, float]:
 
 
 def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``(x, y, z, w)`` with ``w >= 0`` of a 3x3 rotation matrix.
+    """Unit quaternion ``(x, y, z, w)`` with ``w >= 0`` of a 3x3 rotation matrix
+    (:func:`quaternions_from_matrices` of one matrix)."""
+    return quaternions_from_matrices(np.asarray(R, dtype=float)[None])[0]
+
+
+def quaternions_from_matrices(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` with ``w >= 0`` of rotation matrices (n, 3, 3),
+    shape (n, 4).
 
     Shepperd's method: the largest of ``4 w^2, 4 x^2, 4 y^2, 4 z^2`` (read from the trace
     and the diagonal) is used as the pivot so the division is always well conditioned.
     """
     R = np.asarray(R, dtype=float)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    pivots = (tr, R[0, 0], R[1, 1], R[2, 2])
-    i = int(np.argmax(pivots))
-    if i == 0:
-        s = 2.0 * np.sqrt(max(1.0 + tr, 0.0))  # s = 4 w
-        q = (R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], 0.25 * s * s)
-    elif i == 1:
-        s = 2.0 * np.sqrt(max(1.0 + R[0, 0] - R[1, 1] - R[2, 2], 0.0))  # s = 4 x
-        q = (0.25 * s * s, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0], R[2, 1] - R[1, 2])
-    elif i == 2:
-        s = 2.0 * np.sqrt(max(1.0 + R[1, 1] - R[0, 0] - R[2, 2], 0.0))  # s = 4 y
-        q = (R[0, 1] + R[1, 0], 0.25 * s * s, R[1, 2] + R[2, 1], R[0, 2] - R[2, 0])
-    else:
-        s = 2.0 * np.sqrt(max(1.0 + R[2, 2] - R[0, 0] - R[1, 1], 0.0))  # s = 4 z
-        q = (R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 0.25 * s * s, R[1, 0] - R[0, 1])
-    quat = np.array(q) / s if s > 0 else np.array([0.0, 0.0, 0.0, 1.0])
-    quat /= np.linalg.norm(quat)
-    return -quat if quat[3] < 0 else quat
+    d0, d1, d2 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = d0 + d1 + d2
+    pivot = np.argmax(np.stack((tr, d0, d1, d2), axis=1), axis=1)
+    # per pivot: s (= 4 w, 4 x, 4 y or 4 z) and the quaternion times s
+    radicand = np.choose(
+        pivot, (1.0 + tr, 1.0 + d0 - d1 - d2, 1.0 + d1 - d0 - d2, 1.0 + d2 - d0 - d1)
+    )
+    s = 2.0 * np.sqrt(np.maximum(radicand, 0.0))
+    ss = 0.25 * s * s
+    a21, a02, a10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    p01, p02, p12 = R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]
+    scaled = np.choose(
+        pivot[None, :],
+        (
+            np.stack((a21, a02, a10, ss)),  # pivot w
+            np.stack((ss, p01, p02, a21)),  # pivot x
+            np.stack((p01, ss, p12, a02)),  # pivot y
+            np.stack((p02, p12, ss, a10)),  # pivot z
+        ),
+    ).T
+    quat = np.tile([0.0, 0.0, 0.0, 1.0], (R.shape[0], 1))
+    ok = s > 0
+    quat[ok] = scaled[ok] / s[ok, None]
+    quat /= np.sqrt(np.sum(quat * quat, axis=1))[:, None]
+    quat[quat[:, 3] < 0] *= -1.0
+    return quat
 
 
 def pose_msg(T: np.ndarray) -> dict[str, dict[str, float]]:
@@ -115,22 +130,25 @@ def frame_transforms_msg(
         ModelError: a link has no pose in ``poses``.
     """
     stamp = time_msg(ns)
-    transforms = []
-    for link in links:
-        if link == parent:
-            continue
-        if link not in poses:
-            raise ModelError(None, f"link '{link}'", "a world pose from link_poses(q)")
-        pose = pose_msg(poses[link])
-        transforms.append(
-            {
-                "timestamp": stamp,
-                "parent_frame_id": parent,
-                "child_frame_id": link,
-                "translation": pose["position"],
-                "rotation": pose["orientation"],
-            }
-        )
+    children = [link for link in links if link != parent]
+    missing = [link for link in children if link not in poses]
+    if missing:
+        raise ModelError(None, f"link '{missing[0]}'", "a world pose from link_poses(q)")
+    if not children:
+        return {"transforms": []}
+    T = np.stack([np.asarray(poses[link], dtype=float) for link in children])
+    quats = quaternions_from_matrices(T[:, :3, :3]).tolist()
+    origins = T[:, :3, 3].tolist()
+    transforms = [
+        {
+            "timestamp": stamp,
+            "parent_frame_id": parent,
+            "child_frame_id": link,
+            "translation": {"x": p[0], "y": p[1], "z": p[2]},
+            "rotation": {"x": r[0], "y": r[1], "z": r[2], "w": r[3]},
+        }
+        for link, p, r in zip(children, origins, quats, strict=True)
+    ]
     return {"transforms": transforms}
 
 
