@@ -7,8 +7,9 @@ key caches of solvers built once per stack shape.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -19,6 +20,27 @@ Stack = tuple[Level, ...]
 def as_stack(levels: Sequence[Sequence[str]]) -> Stack:
     """Normalise a nested sequence of task names into a :data:`Stack`."""
     return tuple(tuple(level) for level in levels)
+
+
+R = TypeVar("R")
+
+
+def cached_on_stacks(fn: Callable[..., R]) -> Callable[..., R]:
+    """Memoise a pure function of stacks (the run loop asks the same few pairs every step).
+
+    Stacks given as lists (not hashable) are normalised with :func:`as_stack` first;
+    exceptions are not cached (raised again on every call).
+    """
+    cached = functools.lru_cache(maxsize=1024)(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*stacks: Any) -> R:
+        try:
+            return cached(*stacks)
+        except TypeError:  # unhashable: nested lists
+            return cached(*(as_stack(s) for s in stacks))
+
+    return wrapper
 
 
 def stack_tasks(stack: Stack) -> tuple[str, ...]:

@@ -200,26 +200,31 @@ def test_bad_input_needing_the_model(change, key, tmp_path):
 
 @pytest.mark.parametrize("mode", ["step", "fused"])
 def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
+    """Rows that turn NaN once the arm moves (dq != 0, from step 1 on): every such step
+    fails with the task named, on the compiled step (the task Function counts the unusable
+    numbers before any solve) and on the numpy path alike; no QP runs on them."""
+    import casadi as ca
+
+    from analyzer.simulation.evaluator import CompiledEvaluator
+    from analyzer.simulation.setup import unusable_count
+
     case = short_case("planar_insertion_hqp", duration=0.01).with_controller_options(mode=mode)
     setup = prepare(case)
-    evaluate = setup.task_eval
-    calls = []
-
-    def poisoned(*args):
-        out = list(evaluate(*args))
-        calls.append(1)
-        if len(calls) > 3:
-            out[0] = out[0].copy()
-            out[0][0, 0] = np.nan
-        return out
-
-    poisoned.function = evaluate.function  # what the step path composes (unpoisoned)
-    setup.task_eval = poisoned
+    f = setup.task_eval.function
+    q, dq, p = (ca.MX.sym(n, f.size1_in(i)) for i, n in enumerate(("q", "dq", "p")))
+    out = f(q, dq, p)
+    moving = ca.if_else(ca.dot(dq, dq) > 0.0, np.nan, 0.0)
+    A = ca.vertcat(ca.horzcat(out[0][0, 0] + moving, out[0][0, 1:]), out[0][1:, :])
+    unusable = unusable_count(q, dq, A, out[1], out[2])  # as the task Function counts
+    outputs = [A, *out[1:-1], unusable]
+    poisoned = ca.Function("task_eval", [q, dq, p], outputs, f.name_in(), f.name_out())
+    setup.task_eval = CompiledEvaluator(poisoned)  # what both paths evaluate
     res = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
-    assert all(m["found"] for m in solver[:3])
-    assert all(not m["found"] and "non-finite rows of task 'ee'" in m["status"] for m in solver[3:])
-    assert res.failed_steps == len(solver) - 3
+    assert solver[0]["found"] and len(solver) > 3
+    assert all(not m["found"] and "non-finite rows of task 'ee'" in m["status"] for m in solver[1:])
+    assert all(m["qp_count"] == 0 for m in solver[1:])  # no QP was solved on them
+    assert res.failed_steps == len(solver) - 1
 
 
 def test_steps_that_build_a_plan_are_flagged_as_first_calls(tmp_path):
@@ -283,3 +288,35 @@ def test_parameter_cache_gives_the_parameters_of_every_time(name):
     times = [*np.arange(0.0, min(end, 3.0), 7 * dt), *rng.uniform(0.0, end, 100)]
     for t in times:
         assert np.array_equal(cache(float(t)), task_parameters(setup, float(t))), t
+
+
+def test_the_task_function_counts_the_numbers_no_solver_may_get():
+    """``unusable``: NaN/inf in q, dq or A and NaN in a bound count, an infinite bound (a
+    one-sided row) and a structural zero of A do not (generated C and CasADi alike)."""
+    import casadi as ca
+
+    from analyzer.simulation.setup import unusable_count
+
+    x = ca.SX.sym("x", 4)
+    A = ca.SX(2, 2)  # A[0, 1] and A[1, 0] are structural zeros
+    A[0, 0], A[1, 1] = x[0], 2.0
+    count = ca.Function(
+        "count",
+        [x],
+        [unusable_count(x[:1], x[1:2], A, ca.vertcat(x[2], -np.inf), ca.vertcat(x[3], np.inf))],
+    )
+    assert float(count([1.0, 2.0, 3.0, 4.0])) == 0.0
+    assert float(count([np.nan, 2.0, 3.0, 4.0])) == 2.0  # q and A[0, 0]
+    assert float(count([np.inf, 2.0, 3.0, 4.0])) == 2.0
+    assert float(count([1.0, -np.inf, 3.0, 4.0])) == 1.0  # dq
+    assert float(count([1.0, 2.0, np.nan, np.nan])) == 2.0  # the bounds
+    assert float(count([1.0, 2.0, -np.inf, np.inf])) == 0.0  # infinite bounds are usable
+    for codegen in (True, False):
+        setup = prepare(short_case("planar_insertion_hqp", duration=0.01), codegen=codegen)
+        q, dq = np.array(setup.case.initial_q), np.zeros(setup.model.nq)
+        p = np.zeros(setup.task_eval.function.size1_in(2))
+        counts = [
+            float(setup.task_eval(*args)[-1][0])
+            for args in ((q, dq, p), (q * np.nan, dq, p), (q, dq + np.inf, p), (q, dq, p * np.nan))
+        ]
+        assert counts[0] == 0.0 and min(counts[1:]) > 0.0, counts

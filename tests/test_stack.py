@@ -27,3 +27,25 @@ def test_schedule_activation(name, expected):
     old, new = as_stack([["a"], ["gone"]]), as_stack([["new"], ["a"]])
     assert schedule_activation(name, old, new, 0.3) == pytest.approx(expected)
     assert 0.0 <= schedule_activation(name, old, new, 1.5) <= 1.0
+
+
+def test_cached_on_stacks_memoises_and_accepts_lists():
+    from analyzer.stack import cached_on_stacks
+
+    calls = []
+
+    @cached_on_stacks
+    def first_task(stack):
+        calls.append(stack)
+        if not stack:
+            raise ValueError("empty stack")
+        return stack[0][0]
+
+    assert first_task((("a", "b"), ("c",))) == "a"
+    assert first_task((("a", "b"), ("c",))) == "a"
+    assert first_task([["a", "b"], ["c"]]) == "a"  # lists: normalised, same cache entry
+    assert len(calls) == 1
+    for _ in range(2):  # an exception is raised again, not cached
+        with pytest.raises(ValueError, match="empty"):
+            first_task(())
+    assert len(calls) == 3

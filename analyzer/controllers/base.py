@@ -55,8 +55,49 @@ class TaskRows:
         return int(self.A.shape[0])
 
 
+class _Stacks:
+    """What a step's stacks and activations say (shared by :class:`StepInput` and
+    :class:`PlanQuery`, which hold ``old``, ``new``, ``beta`` and ``activation``)."""
+
+    old: Stack
+    new: Stack
+    beta: float
+    activation: Mapping[str, float]
+
+    @property
+    def in_transition(self) -> bool:
+        """True while a schedule event is in progress (0 < beta < 1 or stacks differ)."""
+        return self.old != self.new and self.beta < 1.0
+
+    def activation_of(self, name: str) -> float:
+        """State-driven activation of task ``name`` (1.0 if it declares none)."""
+        return float(self.activation.get(name, 1.0))
+
+
 @dataclass(frozen=True)
-class StepInput:
+class TaskShape:
+    """The shape of one task's rows: ``dim`` rows, ``equality`` or not (what the choice of
+    an HQP plan depends on, besides stacks and activations)."""
+
+    dim: int
+    equality: bool
+
+
+@dataclass(frozen=True)
+class PlanQuery(_Stacks):
+    """What the HQP controller needs to pick a step's plan, without the rows' numbers:
+    the compiled closed-loop step (:mod:`analyzer.simulation.step`) evaluates the rows
+    inside its Function. Attributes as :class:`StepInput`, with ``tasks`` the shapes."""
+
+    old: Stack
+    new: Stack
+    beta: float
+    activation: Mapping[str, float]
+    tasks: Mapping[str, TaskShape]
+
+
+@dataclass(frozen=True)
+class StepInput(_Stacks):
     """Everything a controller needs for one control step.
 
     Attributes:
@@ -83,15 +124,6 @@ class StepInput:
     activation: Mapping[str, float] = field(default_factory=dict)
     mass_matrix: np.ndarray | None = None
     bias: np.ndarray | None = None
-
-    @property
-    def in_transition(self) -> bool:
-        """True while a schedule event is in progress (0 < beta < 1 or stacks differ)."""
-        return self.old != self.new and self.beta < 1.0
-
-    def activation_of(self, name: str) -> float:
-        """State-driven activation of task ``name`` (1.0 if it declares none)."""
-        return float(self.activation.get(name, 1.0))
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
-from analyzer.stack import Stack, restrict, schedule_activation, stack_tasks
+from analyzer.stack import Stack, cached_on_stacks, restrict, schedule_activation, stack_tasks
 
 K = TypeVar("K")
 
@@ -300,6 +300,7 @@ def cascade(
 # --------------------------------------------------------------------------------------
 
 
+@cached_on_stacks
 def reorder_reason(old: Stack, new: Stack) -> str | None:
     """Why ``old -> new`` is not a pure insertion/removal, or None if it is one.
 
@@ -321,6 +322,7 @@ def _fmt(stack: Stack) -> str:
     return "[" + " < ".join("(" + ", ".join(level) + ")" for level in stack) + "]"
 
 
+@cached_on_stacks
 def union_stack(old: Stack, new: Stack) -> Stack:
     """The stack run during an insertion/removal event: every task of ``old`` and ``new``.
 
@@ -403,6 +405,7 @@ def subset_weights(h: Mapping[K, float]) -> list[tuple[frozenset[K], float]]:
     return out
 
 
+@cached_on_stacks
 def new_level_positions(new: Stack, stack: Stack) -> tuple[int, ...]:
     """For each level of ``new``, the index of the level of ``stack`` that holds it.
 

@@ -2,14 +2,18 @@
 
 Per step k (t_k = k dt), with q_k, dq_k the state:
 
-1. targets -> parameter vector p_k; one call of the compiled task Function gives every
-   task's rows (A, lower, upper), values and activation signals, and M, h at the
-   acceleration/torque levels;
+1. targets -> parameter vector p_k (:class:`~analyzer.simulation.setup.ParameterCache`:
+   evaluated again only where a target moves); one call of the compiled task Function
+   gives every task's rows (A, lower, upper), values and activation signals, M, h at the
+   acceleration/torque levels, and the count of unusable numbers (NaN/inf);
 2. the controller is called once (timed alone with ``perf_counter_ns``). For the HQP
    controller in its default mode ``"step"`` that call is
-   :class:`analyzer.simulation.step.StepRunner`: ONE Function per plan with the task model
-   inside, built on a plan's first use (that step's time includes the build); other
-   controllers and modes get the rows of step 1;
+   :meth:`analyzer.simulation.step.StepRunner.solve`: ONE Function per plan with the task
+   model and every task's residuals inside, built on a plan's first use (that step's time
+   includes the build), chosen from a :class:`~analyzer.controllers.base.PlanQuery`
+   (stacks, activations, row shapes), so no rows are built in Python; other controllers
+   and modes, and a failed compiled step, get the rows of step 1 as
+   :class:`~analyzer.controllers.base.TaskRows`;
 3. a failed or non-finite step is flagged, counted and replaced by the documented
    fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
    ends after recording the step);
@@ -44,12 +48,19 @@ from typing import Any
 import numpy as np
 
 from analyzer.controllers import StepInput, StepResult
+from analyzer.controllers.base import PlanQuery, TaskShape
 from analyzer.errors import STOP_SIGNALS, AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE
 from analyzer.simulation.integrators import integrate
 from analyzer.simulation.record import RunRecord, box_violation
-from analyzer.simulation.setup import ParameterCache, Setup, expand_stack, task_rows
+from analyzer.simulation.setup import (
+    ParameterCache,
+    Setup,
+    expand_stack,
+    state_activations,
+    task_rows,
+)
 from analyzer.stack import Stack, level_of, schedule_weight
 from analyzer.tasks import task_notes
 
@@ -368,6 +379,7 @@ class _TaskBook:
         self.state_names = [n for n in self.names if setup.tasks[n].activation is not None]
         self.state_index = np.array([self.names.index(n) for n in self.state_names], dtype=int)
         self.nan_tasks = np.full(len(self.names), np.nan)
+        self._subs: dict[tuple[Stack, Stack, str], tuple[int, bool, bool]] = {}
 
     def levels(self, old: Stack, new: Stack) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per task: its level (new stack first, else old, else -1), whether it is in the
@@ -451,24 +463,34 @@ class _TaskBook:
 
         rec = self.record
         w, w_max = manipulability(rows[name].A), self.setup.split[name].w_max
-        sw = float(np.sqrt(self.setup.tasks[name].weight))
-        levels_new, levels_old = level_of(inp.new), level_of(inp.old)
+        sw = self.setup.row_specs[name][1]
+        transition = self.setup.case.transition
         for sub, col in ((f"{name}.ns", c_ns), (f"{name}.s", c_s)):
             d = rec.dims[col]
             rec.values[k, d], rec.targets[k, d], rec.errors[k, d] = w, w_max, w_max - w
             rec.error_norms[k, col] = abs(w_max - w)
             r = rows[sub]
-            level = levels_new.get(sub, levels_old.get(sub, -1))
+            level, in_new, in_old = self._sub_task(inp.old, inp.new, sub)
             rec.levels[k, col] = level
             rec.residuals[k, col] = np.linalg.norm(box_violation(r.A @ u, r.lower, r.upper)) / sw
             trunc = np.nan
-            if 0 <= level < len(res.level_commands) and sub in levels_new:
+            if 0 <= level < len(res.level_commands) and in_new:
                 v = box_violation(r.A @ res.level_commands[level], r.lower, r.upper)
                 trunc = np.linalg.norm(v) / sw
             rec.truncated[k, col] = trunc
-            rec.activations[k, col] = logged_activation(
-                sub, inp.old, inp.new, inp.beta, activation, self.setup.case.transition
+            h_state = activation.get(sub, 1.0)  # logged_activation, stack lookups cached
+            rec.activations[k, col] = float(
+                applied_activation(in_old, in_new, inp.beta, h_state, transition)
             )
+
+    def _sub_task(self, old: Stack, new: Stack, sub: str) -> tuple[int, bool, bool]:
+        """A split sub-task's level (new stack first, else old, else -1) and whether it is
+        in the new and in the old stack (cached per pair of stacks)."""
+        key = (old, new, sub)
+        if key not in self._subs:
+            ln, lo = level_of(new), level_of(old)
+            self._subs[key] = (ln.get(sub, lo.get(sub, -1)), sub in ln, sub in lo)
+        return self._subs[key]
 
 
 def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResult:
@@ -518,6 +540,37 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
             log.write_steps(record, written, upto)
         written = upto
 
+    def conclude(k: int, t: float, res: StepResult, ok: bool, step_time: float, built: int) -> bool:
+        """Flag and count step k (stored already), log its retries and failure; True when
+        the run must stop here (``on_failure = "stop"`` or a signal)."""
+        nonlocal failed, stopped, stop_reason, interrupted
+        status = str(res.status)
+        finite = record.step_finite(k)
+        if ok and not finite:  # flag it in the log too, not only here
+            ok, status = False, "non-finite task value (logged as null)"
+        first = k == 0 or plans_built(runner or ctrl) > built
+        retries = int(res.retries)
+        record.store_solver(k, step_time, int(res.qp_count), status, ok, first, retries)
+        if retries:
+            hot = res.extras.get("hot_start_status", "a failed solve")
+            outcome = "solved" if ok else "failed again"
+            event(t, f"step {k}: {hot}; retried cold: {outcome}", "WARNING", "solver")
+        if not ok or not finite:
+            failed += 1
+            why = status if not ok else "non-finite value in the log (replaced by null)"
+            event(t, f"step {k} failed: {why}", level="WARNING", name="solver")
+            if case.on_failure == "stop":
+                event(t, "run stopped (on_failure = 'stop')", level="ERROR")
+                stopped, stop_reason = True, "on_failure = 'stop'"
+                return True
+        if stop:
+            interrupted = RunInterrupted(stop[0], t)
+            name = signal.Signals(stop[0]).name
+            event(t, f"run stopped by {name} at t = {t:g} s", level="ERROR", name="run")
+            stopped, stop_reason = True, f"stopped by {name} at t = {t:g} s"
+            return True
+        return False
+
     bar = Progress(case.name, steps, progress and steps >= 2000)
     t_wall = time.perf_counter()
     torque, velocity = case.level == "torque", case.level == "velocity"
@@ -534,6 +587,10 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
             for note in task_notes(setup.tasks):
                 event(0.0, note, name="case")
             pending = list(setup.schedule.events)
+            shapes = {
+                lay.name: TaskShape(lay.rows.stop - lay.rows.start, lay.equality)
+                for lay in setup.layouts
+            }
             for k in range(steps + 1):
                 t = k * dt
                 state = setup.schedule.state(t)
@@ -547,33 +604,45 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 p = task_parameters(t)
                 out = setup.task_eval(q, dq, p)
                 A, lo, up, val, tgt, err, sig = out[:7]
-                rows, activation = task_rows(setup, A, lo, up, sig)
                 M, h = (None, None) if velocity else (out[7], out[8])
                 if k == 0 and torque:
                     last_cmd = h.copy()  # fallback before any good step: hold u = 0 (tau = h)
-                inp = StepInput(
-                    t=t,
-                    q=q.copy(),
-                    dq=dq.copy(),
-                    tasks=rows,
-                    old=expand(state.old),
-                    new=expand(state.new),
-                    beta=state.beta,
-                    activation=activation,
-                    mass_matrix=None if M is None else M.copy(),
-                    bias=None if h is None else h.copy(),
-                )
-                bad = _non_finite_task(rows, q, dq, A, lo, up, bool(setup.split))
-                built = plans_built(runner or ctrl)
-                t0 = time.perf_counter_ns()
-                if bad:  # never hand NaN to a solver: the step fails, the fallback applies
-                    res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
-                else:
-                    try:
-                        res = ctrl.step(inp) if runner is None else runner(inp, p)
-                    except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
-                        res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
-                step_time = (time.perf_counter_ns() - t0) * 1e-9
+                res, inp, rows = None, None, None
+                if runner is not None and out[-1][0] == 0.0:  # usable rows: the compiled step
+                    activation = state_activations(setup, sig)
+                    query = PlanQuery(
+                        expand(state.old), expand(state.new), state.beta, activation, shapes
+                    )
+                    built = plans_built(runner)
+                    t0 = time.perf_counter_ns()
+                    res = runner.solve(query, q, dq, p)  # rows evaluated inside its Function
+                    step_time = (time.perf_counter_ns() - t0) * 1e-9
+                if res is None or not res.found:  # rows in numpy: other controllers, failures
+                    rows, activation = task_rows(setup, A, lo, up, sig)
+                    inp = StepInput(
+                        t=t,
+                        q=q.copy(),
+                        dq=dq.copy(),
+                        tasks=rows,
+                        old=expand(state.old),
+                        new=expand(state.new),
+                        beta=state.beta,
+                        activation=activation,
+                        mass_matrix=None if M is None else M.copy(),
+                        bias=None if h is None else h.copy(),
+                    )
+                    bad = _non_finite_task(rows, q, dq, A, lo, up, bool(setup.split))
+                    if res is None:  # (a failed compiled step keeps its result: no re-solve)
+                        built = plans_built(runner or ctrl)
+                        t0 = time.perf_counter_ns()
+                        if bad:  # never hand NaN to a solver: the step fails, fallback applies
+                            res = StepResult(np.full(nq, np.nan), found=False, status=bad)
+                        else:
+                            try:
+                                res = ctrl.step(inp) if runner is None else runner(inp, p)
+                            except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+                                res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
+                        step_time = (time.perf_counter_ns() - t0) * 1e-9
                 u = np.asarray(res.command, dtype=float)
                 ok = bool(res.found) and u.shape == (nq,) and bool(np.isfinite(u).all())
                 if ok:
@@ -584,32 +653,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     u = np.linalg.solve(M, cmd - h) if torque else cmd
                 record.store_step(k, t, to_ns(t), q, dq, cmd, state.new)
                 book.store(k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err)
-                status = str(res.status)
-                finite = record.step_finite(k)
-                if ok and not finite:  # flag it in the log too, not only here
-                    ok, status = False, "non-finite task value (logged as null)"
-                first = k == 0 or plans_built(runner or ctrl) > built
-                retries = int(res.retries)
-                record.store_solver(k, step_time, int(res.qp_count), status, ok, first, retries)
-                if retries:
-                    hot = res.extras.get("hot_start_status", "a failed solve")
-                    outcome = "solved" if ok else "failed again"
-                    event(t, f"step {k}: {hot}; retried cold: {outcome}", "WARNING", "solver")
-                if not ok or not finite:
-                    failed += 1
-                    why = status if not ok else "non-finite value in the log (replaced by null)"
-                    event(t, f"step {k} failed: {why}", level="WARNING", name="solver")
-                    if case.on_failure == "stop":
-                        event(t, "run stopped (on_failure = 'stop')", level="ERROR")
-                        stopped, stop_reason = True, "on_failure = 'stop'"
-                        break
-                if stop:
-                    interrupted = RunInterrupted(stop[0], t)
-                    name = signal.Signals(stop[0]).name
-                    event(t, f"run stopped by {name} at t = {t:g} s", level="ERROR", name="run")
-                    stopped, stop_reason = True, f"stopped by {name} at t = {t:g} s"
-                    break
-                if k == steps:
+                if conclude(k, t, res, ok, step_time, built) or k == steps:
                     break
                 q, dq = integrate(setup, q, dq, u, cmd, dt, None if velocity else (M, h))
                 if k + 1 - written >= LOG_BATCH:

@@ -156,7 +156,8 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
 
 
 def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codegen: bool):
-    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h]).
+    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h],
+    unusable) (``unusable``: :func:`unusable_count`).
 
     The generated Functions have fixed names (``task_eval``, ``dynamics``, ``link_poses``):
     the compiled-library cache is keyed by the generated C, so two cases (or two runs of
@@ -210,6 +211,8 @@ def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codege
             ["M", "h"],
         )
         dynamics = CompiledEvaluator(compile_for_run(dyn, codegen))
+    outs.append(unusable_count(q, dq, outs[0], outs[1], outs[2]))
+    names.append("unusable")
     f = ca.Function(
         "task_eval",
         [q, dq, p],
@@ -218,6 +221,20 @@ def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codege
         names,
     )
     return CompiledEvaluator(compile_for_run(f, codegen)), tuple(layouts), dynamics
+
+
+def unusable_count(q: ca.SX, dq: ca.SX, A: ca.SX, lower: ca.SX, upper: ca.SX) -> ca.SX:
+    """How many numbers of a step's state and task rows a solver must not get: NaN or inf
+    in q, dq or A, NaN in a bound (an infinite bound is a one-sided row); 0 when usable.
+
+    ``|x| < inf`` and ``x <= inf`` are false for NaN (IEEE comparisons), so the count is
+    exact in the generated C as in CasADi's virtual machine (``|x| >= 0`` would not do:
+    CasADi simplifies it to 1). Structural zeros count as the zeros they are.
+    """
+    finite = [ca.vec(ca.fabs(ca.densify(x)) < np.inf) for x in (q, dq, A)]
+    not_nan = [ca.vec(ca.densify(x) <= np.inf) for x in (lower, upper)]
+    flags = ca.vertcat(*finite, *not_nan)
+    return flags.numel() - ca.sum1(flags)
 
 
 def build_link_poses(case: Case, model: Any, codegen: bool):
@@ -281,15 +298,22 @@ class StepRows(Mapping[str, TaskRows]):
         return len(self._specs)
 
 
-def task_rows(setup: Setup, A, lo, up, sig) -> tuple[Mapping[str, TaskRows], dict[str, float]]:
-    """The rows of every task at a step (:class:`StepRows`, scaled by sqrt(weight)) and the
-    state-driven activations; a task split by its singular directions (Kim 2019 eq. (20)-(22))
-    adds the rows of its sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``."""
+def state_activations(setup: Setup, sig: np.ndarray) -> dict[str, float]:
+    """The state-driven activation of every task that declares one, from the task
+    Function's ``signal`` output (split sub-tasks: :func:`task_rows`)."""
     activation: dict[str, float] = {}
     for lay in setup.layouts:
         task = setup.tasks[lay.name]
         if lay.signal is not None and task.activation is not None:
             activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
+    return activation
+
+
+def task_rows(setup: Setup, A, lo, up, sig) -> tuple[Mapping[str, TaskRows], dict[str, float]]:
+    """The rows of every task at a step (:class:`StepRows`, scaled by sqrt(weight)) and the
+    state-driven activations; a task split by its singular directions (Kim 2019 eq. (20)-(22))
+    adds the rows of its sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``."""
+    activation = state_activations(setup, sig)
     rows = StepRows(setup, A, lo, up)
     if not setup.split:
         return rows, activation

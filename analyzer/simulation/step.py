@@ -49,7 +49,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from analyzer.controllers.base import StepInput, StepResult
+from analyzer.controllers.base import PlanQuery, StepInput, StepResult
 from analyzer.errors import AnalyzerError
 from analyzer.simulation.evaluator import CompiledEvaluator
 from analyzer.simulation.setup import (
@@ -410,19 +410,29 @@ class StepRunner:
         return self._steps[compiled]
 
     def __call__(self, inp: StepInput, p: np.ndarray) -> StepResult:
-        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p.
+        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p
+        (:meth:`solve`)."""
+        return self.solve(inp, inp.q, inp.dq, p)
+
+    def solve(
+        self, query: StepInput | PlanQuery, q: np.ndarray, dq: np.ndarray, p: np.ndarray
+    ) -> StepResult:
+        """One control step at state (q, dq) with task parameters p: the plan of ``query``
+        (its stacks, β, activations and row shapes: a :class:`PlanQuery` is enough, the
+        rows' numbers are evaluated inside the step Function), solved by its step Function.
 
         A failed evaluation is repeated once with the plan's cold copy
         (:meth:`~analyzer.controllers.hqp.controller.HQPController.retry_cold`), whose step
         Function then replaces the failed one. A step Function that cannot be built
         (``qp_count`` 0) is not retried: building is deterministic.
         """
-        compiled, weights = self.controller.plan(inp)
+        compiled, weights = self.controller.plan(query)
         if isinstance(compiled, Exception):
             from analyzer.controllers.hqp.controller import unsupported_result
 
             return unsupported_result(self.nq, compiled)
-        result = self._solve(compiled, inp, p, weights)
+        args = (q, dq, p, weights)
+        result = self._solve(compiled, query.new, args)
         if result.found or not result.qp_count:
             return result
         fresh = self.controller.retry_cold(compiled)
@@ -430,15 +440,13 @@ class StepRunner:
             return result
         del self._steps[compiled]
         self._columns = {key: c for key, c in self._columns.items() if key[0] is not compiled}
-        retried = self._solve(fresh, inp, p, weights)
+        retried = self._solve(fresh, query.new, args)
         extras = {**retried.extras, "hot_start_status": result.status}
         return replace(retried, extras=extras, retries=1)
 
-    def _solve(
-        self, compiled: Any, inp: StepInput, p: np.ndarray, weights: Sequence[float]
-    ) -> StepResult:
-        """Evaluate ``compiled``'s step Function (built on first use); a failure's text
-        goes to the status."""
+    def _solve(self, compiled: Any, new: Stack, args: tuple) -> StepResult:
+        """Evaluate ``compiled``'s step Function (built on first use) on ``args`` (q, dq, p,
+        weights); a failure's text goes to the status."""
         try:
             evaluator, extras = self._entry(compiled)
         except (RuntimeError, AnalyzerError) as exc:
@@ -450,7 +458,7 @@ class StepRunner:
         try:
             sys.stderr = self._quiet_text
             os.dup2(self._quiet.fileno(), 2)
-            out = evaluator(inp.q, inp.dq, p, np.asarray(weights, float))
+            out = evaluator(*args)
         except RuntimeError as exc:
             for buffer, mark in zip((self._quiet, self._quiet_text), marks, strict=True):
                 buffer.seek(mark)  # drop the failing conic's dump, keep the rest
@@ -463,7 +471,7 @@ class StepRunner:
         u = out[0].copy()
         if not np.isfinite(u).all():
             return StepResult(u, False, f"{self.controller.solver}: non-finite command", nodes)
-        residuals = out[len(STEP_OUTPUTS)][:, self._residual_columns(compiled, inp.new)]
+        residuals = out[len(STEP_OUTPUTS)][:, self._residual_columns(compiled, new)]
         return StepResult(u, True, "ok", nodes, (), extras, task_residuals=residuals)
 
     def _residual_columns(self, compiled: Any, new: Stack) -> list[int]:

@@ -7,7 +7,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from analyzer.controllers.base import StepInput, StepResult
+from analyzer.controllers.base import PlanQuery, StepInput, StepResult
 from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, QPNode, Settings
 from analyzer.controllers.hqp.plan import Plan
 from analyzer.controllers.hqp.solvers import SOLVERS, QPStatus, solver_spec
@@ -205,7 +205,9 @@ class HQPController:
 
     # ------------------------------------------------------------------ step
 
-    def _structure(self, inp: StepInput) -> tuple[Stack, Stack, bool, frozenset, frozenset]:
+    def _structure(
+        self, inp: StepInput | PlanQuery
+    ) -> tuple[Stack, Stack, bool, frozenset, frozenset]:
         """Stacks of present tasks, whether an event is built, partial and full state tasks."""
         present = {t for t in stack_tasks(inp.old) + stack_tasks(inp.new) if self._h(inp, t) > 0}
         old, new = _restrict(inp.old, present), _restrict(inp.new, present)
@@ -218,10 +220,10 @@ class HQPController:
         return old, new, in_transition, partial, frozenset(state - partial)
 
     @staticmethod
-    def _h(inp: StepInput, task: str) -> float:
+    def _h(inp: StepInput | PlanQuery, task: str) -> float:
         return _unit(inp.activation_of(task))
 
-    def _compiled(self, inp: StepInput) -> CompiledPlan | UnsupportedTransitionError:
+    def _compiled(self, inp: StepInput | PlanQuery) -> CompiledPlan | UnsupportedTransitionError:
         """The plan of ``inp``, looked up first by what :meth:`_structure` depends on.
 
         The stacks, whether β < 1 and each activation's class (absent, partial, full)
@@ -244,7 +246,7 @@ class HQPController:
         return compiled
 
     def _lookup(
-        self, inp: StepInput
+        self, inp: StepInput | PlanQuery
     ) -> tuple[CompiledPlan | UnsupportedTransitionError, tuple[tuple[str, int, bool], ...]]:
         old, new, in_transition, partial, state_full = self._structure(inp)
         tasks = set(stack_tasks(old)) | set(stack_tasks(new))
@@ -301,9 +303,14 @@ class HQPController:
         cold copies of :meth:`retry_cold` included."""
         return self._built
 
-    def plan(self, inp: StepInput) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
+    def plan(
+        self, inp: StepInput | PlanQuery
+    ) -> tuple[CompiledPlan | UnsupportedTransitionError, list[float]]:
         """The compiled plan this step solves and its weights (in ``plan.weights`` order):
         β clipped to [0, 1] and the activation h of every partial state-driven task.
+
+        Only the stacks, β, the activations and the shapes of the rows are read, so a
+        :class:`~analyzer.controllers.base.PlanQuery` (shapes, no numbers) does as well.
 
         Returns the UnsupportedTransitionError (and no weights) when no construction exists.
         Used by :meth:`step` and by :mod:`analyzer.simulation.step` to build the one-Function step.
