@@ -11,7 +11,8 @@ Rows (all measured in this one run, side by side):
   every call: the median per call is the unit of the ratios;
 * **whole-process runs**: ``analyzer run CASE --quiet --no-figures`` as a subprocess
   (start-up, compile-cache hits, log and metrics included), wall time per step and its
-  ratio to the bare cascade, peak RSS of the process; for every shipped 7-DoF
+  ratio to the bare cascade, the mean controller call of the run's ``metrics.json`` and
+  the rest of the step (loop, log, start-up), peak RSS of the process; for every shipped 7-DoF
   torque-level HQP case, a 20 000-step version of each, and the planar velocity cases;
 * **memory growth**: peak RSS of ``swap_three_tasks_hqp`` at 20 000 and 60 000 steps,
   the growth per step and the extrapolation to 1 200 000 steps (10 min at 2 kHz);
@@ -27,6 +28,7 @@ The goals (issue 10) are checked in a table at the end.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import subprocess
 import sys
@@ -130,10 +132,20 @@ def _schedule_table(entry: dict) -> str:
 
 
 def run_case(path: Path, out: Path) -> dict:
-    """One whole-process run of a case file: wall time, steps, per-step µs, peak RSS."""
+    """One whole-process run of a case file: wall time, steps, per-step µs, peak RSS, and
+    the mean controller call per step (``metrics.json`` timing: what the loop around it
+    does not include)."""
     wall, rss, stdout = _measured(["run", str(path), "--quiet", "--no-figures", "--out", str(out)])
-    steps = int(re.search(r"(\d+) steps", stdout).group(1))
-    return {"wall_s": wall, "steps": steps, "us_per_step": 1e6 * wall / steps, "rss_mib": rss}
+    found = re.search(r"(?m)^(\S+): (\d+) steps", stdout)
+    name, steps = found.group(1), int(found.group(2))
+    timing = json.loads((out / name / "metrics.json").read_text())["timing"]
+    return {
+        "wall_s": wall,
+        "steps": steps,
+        "us_per_step": 1e6 * wall / steps,
+        "rss_mib": rss,
+        "controller_us": 1e6 * float(timing["mean_s"]),
+    }
 
 
 def _measured(args: list[str], python: str = sys.executable) -> tuple[float, float, str]:
@@ -195,8 +207,9 @@ def main() -> int:
             f"Bare 3-level qpOASES cascade (3 QPs, 7 variables, buffer API): **{cascade:.1f} µs** "
             "median per call.",
             "",
-            "| case | steps | wall s | µs/step | ratio to bare cascade | peak RSS MiB |",
-            "|---|---|---|---|---|---|",
+            "| case | steps | wall s | µs/step | controller call µs (mean) | rest µs | "
+            "ratio to bare cascade | peak RSS MiB |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         ratios = {}
         kim = KIM_CASES[:2] if args.quick else KIM_CASES
@@ -208,9 +221,10 @@ def main() -> int:
             ratio = r["us_per_step"] / cascade
             ratios[(name, steps)] = ratio
             label = name if steps is None else f"{name} ({steps} steps)"
+            rest = r["us_per_step"] - r["controller_us"]
             lines.append(
                 f"| {label} | {r['steps']} | {r['wall_s']:.1f} | {r['us_per_step']:.0f} | "
-                f"{ratio:.2f} | {r['rss_mib']:.0f} |"
+                f"{r['controller_us']:.0f} | {rest:.0f} | {ratio:.2f} | {r['rss_mib']:.0f} |"
             )
             print(lines[-1], file=sys.stderr, flush=True)
         rss = {}
