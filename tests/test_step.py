@@ -37,10 +37,12 @@ ROOT = Path(__file__).resolve().parents[1]
 STRICT = "-std=c99 -O1 -Wall -Wextra -Werror -Wno-unused-parameter"
 
 
-def compressed_case(name: str, duration: float):
-    """The case ``name`` with its whole timeline (events, durations) scaled into ``duration``."""
+def compressed_case(name: str, duration: float, **changes):
+    """The case ``name`` with its whole timeline (events, durations) scaled into ``duration``
+    (and top-level keys replaced by ``changes``)."""
     path = ROOT / "cases" / f"{name}.toml"
     raw = tomllib.loads(path.read_text())
+    raw.update(changes)
     scale = duration / raw["duration"]
     raw["duration"] = duration
     for entry in raw["schedule"]:
@@ -149,12 +151,15 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
             np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-7, err_msg=field)
 
 
-@pytest.mark.parametrize("name", PAPER_HQP_CASES)
+@pytest.mark.parametrize("name", [*PAPER_HQP_CASES, "obstacle_hqp@acceleration"])
 def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str) -> None:
     """On every plan of the schedule (state held): the residuals the compiled step returns
     == |distance of A u to [lower, upper]| per task, computed here in numpy from the
-    controller's command and level commands of the same step (scipy-free, by hand)."""
-    setup = prepare(compressed_case(name, 0.4))
+    controller's command and level commands of the same step (scipy-free, by hand); at
+    the acceleration level too (a level not yet solved: the minimiser of the acceleration
+    damping, u = 0, not the torque's)."""
+    name, _, level = name.partition("@")
+    setup = prepare(compressed_case(name, 0.4, **({"level": level} if level else {})))
     if setup.split:
         pytest.skip("singular split: the run keeps the controller's fused path")
     q, dq = held_state(setup.case)

@@ -204,3 +204,20 @@ def test_steady_span_holds_the_same_bits_and_ends_where_the_reference_moves(valu
         b = np.concatenate(target.reference(t + 1e-3, X0))
         c = np.concatenate(target.reference(t - 1e-3, X0))
         assert not (np.array_equal(a, b) and np.array_equal(a, c))
+
+
+def test_task_steady_span_defaults_never_freeze_a_task_by_mistake():
+    """No parameters: constant; a ``target``: the target's span; other parameters: None
+    (evaluated every step) unless the type says otherwise (frame_orientation's rpy)."""
+    from types import SimpleNamespace
+
+    from analyzer.targets import ALWAYS
+    from analyzer.tasks.base import Task
+    from analyzer.tasks.frame_orientation import FrameOrientation
+
+    moving = parse({"type": "relative", "offset": [0.1, 0.0, 0.0], "start": 0.0, "duration": 1.0})
+    assert Task.steady_span(SimpleNamespace(n_params=0), 0.5) == ALWAYS
+    assert Task.steady_span(SimpleNamespace(n_params=3), 0.5) is None
+    assert Task.steady_span(SimpleNamespace(n_params=9, target=moving), 0.5) is None
+    assert Task.steady_span(SimpleNamespace(n_params=9, target=moving), 2.0) == (2.0, math.inf)
+    assert FrameOrientation.steady_span(SimpleNamespace(n_params=3), 0.5) == ALWAYS

@@ -33,10 +33,10 @@ class CompiledEvaluator:
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate; returns the (reused) output arrays."""
         for dst, src in zip(self.inputs, args, strict=True):
-            if isinstance(src, np.ndarray) and src.ndim > 1:
-                dst[:] = np.ravel(src, order="F")  # a matrix input, column-major
+            if isinstance(src, np.ndarray) and src.ndim == 1:
+                dst[:] = src  # a vector: one copy
             else:
-                dst[:] = src  # a vector or a sequence of numbers: one copy
+                dst[:] = np.ravel(src, order="F")  # matrices column-major, lists, DM
         self._eval()
         return self.outputs
 

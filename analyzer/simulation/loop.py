@@ -11,9 +11,9 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
    :meth:`analyzer.simulation.step.StepRunner.solve`: ONE Function per plan with the task
    model and every task's residuals inside, built on a plan's first use (that step's time
    includes the build), chosen from a :class:`~analyzer.controllers.base.PlanQuery`
-   (stacks, activations, row shapes), so no rows are built in Python; other controllers
-   and modes, and a failed compiled step, get the rows of step 1 as
-   :class:`~analyzer.controllers.base.TaskRows`;
+   (stacks, activations, row shapes), so no rows are built in Python (a step whose rows
+   hold unusable numbers does not reach it); other controllers and modes get the rows of
+   step 1 as :class:`~analyzer.controllers.base.TaskRows`;
 3. a failed or non-finite step is flagged, counted and replaced by the documented
    fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
    ends after recording the step);
@@ -106,31 +106,17 @@ class RunResult:
         return self.steps / self.wall_time_s if self.wall_time_s > 0 else float("nan")
 
 
-def logged_activation(
-    name: str,
-    old: Stack,
-    new: Stack,
-    beta: float,
-    activation: Mapping[str, float],
-    transition: str,
-) -> float:
-    """The activation of a task as the controller applies it, for the log.
+def applied_activation(in_old: Any, in_new: Any, beta: float, h_state: Any, transition: str) -> Any:
+    """The activation of a task as the controller applies it, for the log, from its stack
+    membership (in the old / new stack) and its state-driven activation ``h_state``: of
+    one task (bools and a float) or of many (arrays, elementwise).
 
     Continuous transitions: the schedule activation (beta when inserted, 1 - beta when
-    removed) times the state-driven one. ``transition = "abrupt"``: what an abrupt
-    controller does — a task of the new stack is fully active from the event on, and a
-    state-driven task is fully active as soon as its activation is > 0 (Lee 2012
-    eq. (33)) — so the log shows the 0/1 switching that makes abrupt runs chatter.
-    """
-    in_old, in_new = (any(name in level for level in s) for s in (old, new))
-    return float(applied_activation(in_old, in_new, beta, activation.get(name, 1.0), transition))
-
-
-def applied_activation(in_old: Any, in_new: Any, beta: float, h_state: Any, transition: str) -> Any:
-    """:func:`logged_activation` from the stack membership and the state-driven activation
-    ``h_state`` of one task (bools and a float) or of many (arrays, elementwise).
-
-    The schedule part is :func:`analyzer.stack.schedule_weight`.
+    removed, :func:`analyzer.stack.schedule_weight`) times the state-driven one.
+    ``transition = "abrupt"``: what an abrupt controller does — a task of the new stack is
+    fully active from the event on, and a state-driven task is fully active as soon as its
+    activation is > 0 (Lee 2012 eq. (33)) — so the log shows the 0/1 switching that makes
+    abrupt runs chatter.
     """
     if transition == "abrupt":
         return np.where(np.logical_and(in_new, np.greater(h_state, 0.0)), 1.0, 0.0)
@@ -373,7 +359,7 @@ class _TaskBook:
         ]
         self.names = [lay.name for lay in self.layouts]
         self._levels: dict[tuple[Stack, Stack], tuple[np.ndarray, ...]] = {}
-        self._weights: dict[tuple[Stack, Stack, float], np.ndarray] = {}
+        self._weights: dict[tuple[Stack, Stack], tuple[float, np.ndarray]] = {}
         self._truncation: dict[tuple[Stack, Stack, int], tuple[np.ndarray, np.ndarray]] = {}
         # tasks with a state-driven activation (the others' h is 1): indices and names
         self.state_names = [n for n in self.names if setup.tasks[n].activation is not None]
@@ -397,18 +383,19 @@ class _TaskBook:
     def activations(
         self, old: Stack, new: Stack, beta: float, activation: Mapping[str, float]
     ) -> np.ndarray:
-        """:func:`logged_activation` of every task at once (same numbers).
+        """:func:`applied_activation` of every task at once.
 
-        The schedule part is cached per (stacks, β) (β is constant outside transitions);
-        only the state-driven tasks' entries are computed per step.
+        The schedule part is cached per pair of stacks for the last β (β is constant
+        outside transitions); only the state-driven tasks' entries are computed per step.
         """
         transition = self.setup.case.transition
-        key = (old, new, beta)
-        weights = self._weights.get(key)
-        if weights is None:
+        cached = self._weights.get((old, new))  # (β, weights): one entry per stack pair
+        if cached is None or cached[0] != beta:
             _, in_new, in_old = self.levels(old, new)
-            weights = applied_activation(in_old, in_new, beta, np.ones(len(self.names)), transition)
-            self._weights[key] = weights
+            ones = np.ones(len(self.names))
+            cached = (beta, applied_activation(in_old, in_new, beta, ones, transition))
+            self._weights[(old, new)] = cached
+        weights = cached[1]
         out = weights.copy()
         if self.state_names:
             _, in_new, in_old = self.levels(old, new)
@@ -478,7 +465,7 @@ class _TaskBook:
                 v = box_violation(r.A @ res.level_commands[level], r.lower, r.upper)
                 trunc = np.linalg.norm(v) / sw
             rec.truncated[k, col] = trunc
-            h_state = activation.get(sub, 1.0)  # logged_activation, stack lookups cached
+            h_state = activation.get(sub, 1.0)
             rec.activations[k, col] = float(
                 applied_activation(in_old, in_new, inp.beta, h_state, transition)
             )
@@ -607,7 +594,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 M, h = (None, None) if velocity else (out[7], out[8])
                 if k == 0 and torque:
                     last_cmd = h.copy()  # fallback before any good step: hold u = 0 (tau = h)
-                res, inp, rows = None, None, None
+                res, inp, rows = None, None, None  # a compiled step needs no rows in Python
                 if runner is not None and out[-1][0] == 0.0:  # usable rows: the compiled step
                     activation = state_activations(setup, sig)
                     query = PlanQuery(
@@ -615,9 +602,12 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     )
                     built = plans_built(runner)
                     t0 = time.perf_counter_ns()
-                    res = runner.solve(query, q, dq, p)  # rows evaluated inside its Function
+                    try:  # the rows are evaluated inside its Function
+                        res = runner.solve(query, q, dq, p)
+                    except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+                        res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
                     step_time = (time.perf_counter_ns() - t0) * 1e-9
-                if res is None or not res.found:  # rows in numpy: other controllers, failures
+                if res is None:  # rows in numpy: other controllers, unusable rows
                     rows, activation = task_rows(setup, A, lo, up, sig)
                     inp = StepInput(
                         t=t,
@@ -632,17 +622,16 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                         bias=None if h is None else h.copy(),
                     )
                     bad = _non_finite_task(rows, q, dq, A, lo, up, bool(setup.split))
-                    if res is None:  # (a failed compiled step keeps its result: no re-solve)
-                        built = plans_built(runner or ctrl)
-                        t0 = time.perf_counter_ns()
-                        if bad:  # never hand NaN to a solver: the step fails, fallback applies
-                            res = StepResult(np.full(nq, np.nan), found=False, status=bad)
-                        else:
-                            try:
-                                res = ctrl.step(inp) if runner is None else runner(inp, p)
-                            except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
-                                res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
-                        step_time = (time.perf_counter_ns() - t0) * 1e-9
+                    built = plans_built(runner or ctrl)
+                    t0 = time.perf_counter_ns()
+                    if bad:  # never hand NaN to a solver: the step fails, the fallback applies
+                        res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
+                    else:
+                        try:
+                            res = ctrl.step(inp) if runner is None else runner(inp, p)
+                        except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+                            res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
+                    step_time = (time.perf_counter_ns() - t0) * 1e-9
                 u = np.asarray(res.command, dtype=float)
                 ok = bool(res.found) and u.shape == (nq,) and bool(np.isfinite(u).all())
                 if ok:

@@ -320,15 +320,17 @@ def task_rows(setup: Setup, A, lo, up, sig) -> tuple[Mapping[str, TaskRows], dic
     from analyzer.activation import manipulability_activation
     from analyzer.tasks.singular_split import manipulability, split_singular
 
-    every = dict(rows)
-    for name, spec in setup.split.items():
-        r = every[name]
-        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
-        every[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, r.equality)
-        every[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, r.equality)
-        activation[f"{name}.s"] = float(
-            manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
-        )
+    every: dict[str, TaskRows] = {}  # a split task's sub-tasks just before it (case order)
+    for name, r in rows.items():
+        spec = setup.split.get(name)
+        if spec is not None:
+            (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
+            every[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, r.equality)
+            every[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, r.equality)
+            activation[f"{name}.s"] = float(
+                manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
+            )
+        every[name] = r
     return every, activation
 
 

@@ -8,11 +8,13 @@ or of one transition with its set of QPs), which is what a case run calls for th
 controller by default (:class:`StepRunner`, controller option ``mode = "step"``):
 
     step(q, dq, p, weights) -> (u, command, node_u, node_slack, output_slack,
-                                value, target, error, signal)
+                                value, target, error, signal[, residuals])
 
 ``u`` is dq (velocity level) or ddq (acceleration/torque), ``command`` is u or the torque
 τ = M u + h; ``weights`` are the plan's weights in ``Plan.weights`` order (β, then one
-activation per partial state-driven task). Called through the buffer API it costs one
+activation per partial state-driven task); ``residuals`` (the run's step Functions,
+``StepFunction(..., residuals=True)``): every task's residual for the command, each QP's
+solution and the free command (:func:`task_residuals`). Called through the buffer API it costs one
 call per step; with qrqp or DAQP it is also generated to C
 (:func:`analyzer.export.export_step_package`, ``analyzer codegen CASE``), model evaluation
 included.
@@ -198,6 +200,9 @@ class StepFunction:
         name: the CasADi/C name of the Function.
         tasks: the SX task Function (default :func:`symbolic_task_function`; pass it to
             share one among several plans).
+        residuals: also output ``residuals`` (n_tasks, nodes + 2): every task's residual
+            for the command, the solution of each QP in solve order and the free command
+            (no level solved: u = 0, or τ = 0 at the torque level), :func:`task_residuals`.
 
     Raises:
         AnalyzerError: the plan is not fused, or the case splits tasks by singular
@@ -271,19 +276,23 @@ class StepFunction:
 def task_residuals(setup: Setup, A: ca.MX, lo: ca.MX, up: ca.MX, commands: ca.MX) -> ca.MX:
     """Residual of every task of the case (rows of ``setup.layouts``) for each column of
     ``commands`` (nq, n): the Euclidean distance of its rows ``A u`` to the box [lo, up]
-    (unscaled rows: task units), shape (n_tasks, n). The same quantity as the run's
-    numpy residuals (:func:`analyzer.simulation.record.box_violation`)."""
+    (unscaled rows: task units), shape (n_tasks, n).
+
+    The formula of the run's numpy residuals (:func:`analyzer.simulation.record.
+    box_violation`), in CasADi's arithmetic: equal to rounding (≈ 1e-16 absolute), not bit
+    for bit. Each task sums its own rows, so an infinite violation of one task (an
+    infinite bound) stays its own, as in numpy; ``fmax`` would drop a NaN where numpy
+    keeps it, but the step never gets NaN rows (the task Function's ``unusable`` count)
+    and its commands are checked finite before the residuals are used.
+    """
     from analyzer.simulation.record import box_violation
 
     n = commands.shape[1]
     violation = box_violation(
         ca.mtimes(A, commands), ca.repmat(lo, 1, n), ca.repmat(up, 1, n), maximum=ca.fmax
     )
-    rows = A.shape[0]
-    select = np.zeros((len(setup.layouts), rows))  # task i sums its rows
-    for i, lay in enumerate(setup.layouts):
-        select[i, lay.rows] = 1.0
-    return ca.sqrt(ca.mtimes(ca.DM(select), violation * violation))
+    squares = violation * violation
+    return ca.sqrt(ca.vertcat(*(ca.sum1(squares[lay.rows, :]) for lay in setup.layouts)))
 
 
 def step_evaluator(step: StepFunction, *, codegen: bool = False) -> CompiledEvaluator:
@@ -324,12 +333,15 @@ class StepRunner:
     """The controller call of a case run for the HQP controller: ONE Function per step.
 
     For every plan the run meets (built lazily, then cached per stack shape), a
-    :class:`StepFunction` of the case's compiled task model and the fused plan is evaluated
-    through the buffer API: ``runner(inp, p)`` copies q, dq, the task parameters p and the
-    plan weights in, evaluates, and returns the :class:`~analyzer.controllers.base.
-    StepResult` that ``HQPController.step(inp)`` would return (same plan, same solver; the
-    run loop still evaluates the task model itself for logging and for the state-driven
-    activations that select the plan, so the model is evaluated twice per step).
+    :class:`StepFunction` of the case's compiled task model and the fused plan (with its
+    residuals) is evaluated through the buffer API: ``runner.solve(query, q, dq, p)``
+    copies q, dq, the task parameters p and the plan weights in, evaluates, and returns
+    the :class:`~analyzer.controllers.base.StepResult` of ``HQPController.step`` (same
+    plan, same solver, same command) except that ``level_commands`` is empty and
+    ``task_residuals`` holds every task's residual for the command and each level of the
+    new stack instead. The run loop still evaluates the task Function itself (values for
+    the log, the state-driven activations that select the plan, M and h, the count of
+    unusable numbers), so the model is evaluated twice per step.
 
     Failures: the conics are built with ``error_on_fail = true``, so a failed QP stops the
     evaluation with an error that names its conic (``hqp_qp<k>``); only then is that

@@ -313,12 +313,16 @@ class Task:
         same numbers, or None (they change at ``t``): the run loop evaluates them again only
         outside it.
 
-        A task's parameters depend on time through its ``target`` field (a reference of
-        :mod:`analyzer.targets`) only; a task without one is constant. A task type whose
-        parameters depend on time otherwise must override this.
+        Default: a task without parameters is constant; a task with a ``target`` field (a
+        reference of :mod:`analyzer.targets`) is steady where its target is (its other
+        parameters must not depend on time; a type where they do overrides this); any
+        other task with parameters is evaluated at every step (None), so a new task type
+        is never frozen by mistake.
         """
+        if self.n_params == 0:
+            return ALWAYS
         target = getattr(self, "target", None)
-        return ALWAYS if target is None else target.steady_span(t)
+        return None if target is None else target.steady_span(t)
 
     def activation_value(self, signal: float) -> float:
         """State-driven activation in [0, 1] (1.0 when the task declares none)."""

@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from analyzer.case_table import CaseTable
+from analyzer.targets import ALWAYS, Span
 from analyzer.tasks.base import (
     FrameKinematics,
     Gains,
@@ -99,6 +100,10 @@ class FrameOrientation(Task):
     def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
         """The desired rpy (constant)."""
         return orientation_parameters(self.rpy, x0)
+
+    def steady_span(self, t: float) -> Span:
+        """Constant: the desired rpy does not depend on time."""
+        return ALWAYS
 
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> FrameOrientation:
