@@ -320,3 +320,26 @@ def test_the_task_function_counts_the_numbers_no_solver_may_get():
             for args in ((q, dq, p), (q * np.nan, dq, p), (q, dq + np.inf, p), (q, dq, p * np.nan))
         ]
         assert counts[0] == 0.0 and min(counts[1:]) > 0.0, counts
+
+
+def test_an_error_in_the_compiled_step_is_a_failed_step_not_a_crash(tmp_path, monkeypatch):
+    """An exception of the compiled step's plan lookup (ValueError, AnalyzerError,
+    LinAlgError) fails that step with its text; the run goes on to its end."""
+    from analyzer.controllers.hqp import HQPController
+
+    case = short_case("planar_insertion_hqp", duration=0.01)
+    setup = prepare(case)
+    calls = []
+    plan = HQPController.plan
+
+    def broken_once(self, inp):
+        calls.append(1)
+        if len(calls) == 5:
+            raise ValueError("plan lookup broke")
+        return plan(self, inp)
+
+    monkeypatch.setattr(HQPController, "plan", broken_once)
+    res = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
+    solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
+    assert len(solver) == case.steps + 1 and res.failed_steps == 1
+    assert [m["status"] for m in solver if not m["found"]] == ["plan lookup broke"]
