@@ -389,16 +389,14 @@ class _TaskBook:
         outside transitions); only the state-driven tasks' entries are computed per step.
         """
         transition = self.setup.case.transition
+        _, in_new, in_old = self.levels(old, new)
         cached = self._weights.get((old, new))  # (β, weights): one entry per stack pair
         if cached is None or cached[0] != beta:
-            _, in_new, in_old = self.levels(old, new)
             ones = np.ones(len(self.names))
             cached = (beta, applied_activation(in_old, in_new, beta, ones, transition))
             self._weights[(old, new)] = cached
-        weights = cached[1]
-        out = weights.copy()
+        out = cached[1].copy()
         if self.state_names:
-            _, in_new, in_old = self.levels(old, new)
             at = self.state_index
             h_state = np.array([activation.get(n, 1.0) for n in self.state_names], dtype=float)
             out[at] = applied_activation(in_old[at], in_new[at], beta, h_state, transition)

@@ -266,38 +266,6 @@ def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
     )
 
 
-class StepRows(Mapping[str, TaskRows]):
-    """The :class:`TaskRows` of every task at one step, by name, each built on first access.
-
-    A task weight w within its level scales its rows by sqrt(w): the level then minimises
-    sum_i w_i |slack_i|^2 while every row keeps its own feasible set. The step's stacked
-    rows are copied at construction (the evaluator reuses its output arrays), so the
-    mapping stays valid after the step; a task's rows are sliced and scaled only when a
-    consumer reads them (the compiled step reads only their shapes).
-    """
-
-    def __init__(self, setup: Setup, A: np.ndarray, lo: np.ndarray, up: np.ndarray) -> None:
-        self._specs = setup.row_specs
-        self._A, self._lo, self._up = A.copy(order="K"), lo.copy(), up.copy()
-        self._built: dict[str, TaskRows] = {}
-
-    def __getitem__(self, name: str) -> TaskRows:
-        rows = self._built.get(name)
-        if rows is None:
-            lay, sw = self._specs[name]  # KeyError for an unknown task, as a dict
-            sl = lay.rows
-            A, lo, up = sw * self._A[sl], sw * self._lo[sl], sw * self._up[sl]
-            rows = TaskRows(name, A, lo, up, lay.equality)
-            self._built[name] = rows
-        return rows
-
-    def __iter__(self):
-        return iter(self._specs)
-
-    def __len__(self) -> int:
-        return len(self._specs)
-
-
 def state_activations(setup: Setup, sig: np.ndarray) -> dict[str, float]:
     """The state-driven activation of every task that declares one, from the task
     Function's ``signal`` output (split sub-tasks: :func:`task_rows`)."""
@@ -309,29 +277,32 @@ def state_activations(setup: Setup, sig: np.ndarray) -> dict[str, float]:
     return activation
 
 
-def task_rows(setup: Setup, A, lo, up, sig) -> tuple[Mapping[str, TaskRows], dict[str, float]]:
-    """The rows of every task at a step (:class:`StepRows`, scaled by sqrt(weight)) and the
-    state-driven activations; a task split by its singular directions (Kim 2019 eq. (20)-(22))
-    adds the rows of its sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``."""
-    activation = state_activations(setup, sig)
-    rows = StepRows(setup, A, lo, up)
-    if not setup.split:
-        return rows, activation
-    from analyzer.activation import manipulability_activation
-    from analyzer.tasks.singular_split import manipulability, split_singular
+def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[str, float]]:
+    """The rows of every task at a step and the state-driven activations; a task split by
+    its singular directions (Kim 2019 eq. (20)-(22)) adds, just before it, the rows of its
+    sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``.
 
-    every: dict[str, TaskRows] = {}  # a split task's sub-tasks just before it (case order)
-    for name, r in rows.items():
+    A task weight w within its level scales its rows by sqrt(w): the level then minimises
+    sum_i w_i |slack_i|^2 while every row keeps its own feasible set. The rows are new
+    arrays (the evaluator reuses its outputs).
+    """
+    activation = state_activations(setup, sig)
+    rows: dict[str, TaskRows] = {}
+    for name, (lay, sw) in setup.row_specs.items():
+        r = TaskRows(name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
         spec = setup.split.get(name)
         if spec is not None:
+            from analyzer.activation import manipulability_activation
+            from analyzer.tasks.singular_split import manipulability, split_singular
+
             (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
-            every[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, r.equality)
-            every[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, r.equality)
+            rows[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, lay.equality)
+            rows[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, lay.equality)
             activation[f"{name}.s"] = float(
                 manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
             )
-        every[name] = r
-    return every, activation
+        rows[name] = r
+    return rows, activation
 
 
 def task_parameters(setup: Setup, t: float) -> np.ndarray:
