@@ -239,3 +239,59 @@ def test_timing_axis_is_set_by_the_steady_signal():
     assert 150e-6 < top < 15e-3
     assert timing_limit(steady) is None  # nothing to clip
     assert timing_limit(np.full(3, np.nan)) is None
+
+
+def test_envelope_keeps_every_bin_extreme_and_the_gaps():
+    from analyzer.report.figures import envelope
+
+    rng = np.random.default_rng(3)
+    n = 50_001
+    x = np.arange(n) * 1e-3
+    y = np.cumsum(rng.standard_normal(n))
+    y[20_000:20_010] = np.nan  # a gap
+    y[30_000] = 1e3  # a one-step spike
+    xe, ye = envelope(x, y, 4000)
+    assert xe.size < 4000 + 2 * 13  # 4 samples per bin, plus the bin(s) holding the gap
+    assert np.all(np.diff(xe) > 0)  # samples of the curve, in time order, each once
+    assert np.array_equal(ye, y[np.searchsorted(x, xe)], equal_nan=True)
+    assert np.nanmax(ye) == 1e3 and np.nanmin(ye) == np.nanmin(y)
+    assert np.isnan(ye).sum() == 10 and xe[0] == x[0] and xe[-1] == x[-1]
+    size = -(-n // 1000)
+    for b in range(0, n, size):  # every bin's extremes are drawn
+        part = y[b : b + size]
+        if np.isfinite(part).all():
+            inside = ye[(xe >= x[b]) & (xe <= x[min(b + size, n) - 1])]
+            assert inside.max() == part.max() and inside.min() == part.min()
+    short = np.arange(10.0)
+    assert all(a is short for a in envelope(short, short))  # short curves as they are
+
+
+def test_envelope_keeps_the_lowest_positive_sample_for_log_axes():
+    from analyzer.report.figures import envelope
+
+    y = np.full(100_000, 1.0)
+    y[5] = 0.0  # drawn at the bottom of a log axis
+    y[7] = 1e-20  # the lowest drawn value on a log axis
+    _, linear = envelope(np.arange(y.size), y, 4000)
+    _, log = envelope(np.arange(y.size), y, 4000, log_y=True)
+    assert 1e-20 not in linear and 0.0 in linear
+    assert 1e-20 in log and 0.0 in log
+
+
+def test_long_curves_draw_the_same_picture_through_their_envelope(tmp_path):
+    """Rendered by matplotlib, a 60 000-sample curve and its envelope give the same image
+    (a few antialiased pixels aside)."""
+    from analyzer.report.figures import _figure, envelope, save_figure
+
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 30.0, 60_000)
+    y = np.sin(t) + 0.05 * np.cumsum(rng.standard_normal(t.size)) / 50
+    y[41_000:41_003] += 2.0  # a short jump
+    images = []
+    for name, (tx, ty) in (("full", (t, y)), ("envelope", envelope(t, y))):
+        fig, ax = _figure(name)
+        ax.set_title("")
+        ax.plot(tx, ty, lw=1.0, color="C0")
+        images.append(imread(save_figure(fig, tmp_path / f"{name}.png")))
+    diff = np.abs(images[0] - images[1]).max(axis=-1)
+    assert diff.mean() < 2e-3 and (diff > 0.25).mean() < 2e-3

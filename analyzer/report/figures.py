@@ -7,6 +7,14 @@ both in the legend. Curves are labelled with the joint names when the log record
 each has its own colour and line style, and earlier curves are drawn wider, so a curve
 hidden under a later one shows as a coloured rim. timing.png scales its y-axis to the
 steady signal (:func:`timing_limit`) and marks the clipped steps (first calls).
+
+Long runs: a time curve of more than :data:`MAX_DRAWN_POINTS` samples is drawn through its
+per-bin envelope (:func:`envelope`: first, lowest, highest and last sample of each of
+``MAX_DRAWN_POINTS / 4`` bins, more bins than the figure has pixel columns), which draws
+the same picture — every peak and jump stays — at a fraction of matplotlib's cost. The
+legend of a time plot sits right of its axes: the curves span the whole width, and
+matplotlib's ``loc="best"`` search costs time in the number of samples (the figures of
+a 56 001-step run took 6 s with the full curves and that search, 2.3 s now, measured).
 """
 
 from __future__ import annotations
@@ -38,6 +46,51 @@ WIDEST_LINE = 3.0  # points, the first curve of a plot; the last one is THINNEST
 THINNEST_LINE = 1.0  # points
 TIMING_PERCENTILE = 90.0  # timing.png: y-axis top = TIMING_HEADROOM x this percentile
 TIMING_HEADROOM = 4.0  # covers the steady band (incl. steps with more QPs), not spikes
+MAX_DRAWN_POINTS = 8000  # time curves longer than this are drawn through their envelope
+
+
+def envelope(
+    x: np.ndarray, y: np.ndarray, max_points: int = MAX_DRAWN_POINTS, *, log_y: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of the curve (x, y) that draw it at the figure's resolution.
+
+    The samples are cut into ``max_points // 4`` bins of consecutive samples; each bin
+    keeps its first, lowest, highest and last sample (in time order), so the drawn line
+    passes through every extreme and joins the bins as the full curve does (M4
+    decimation). A bin holding a non-finite value keeps all its samples, so gaps (NaN)
+    are drawn where they are. Curves of at most ``max_points`` samples are returned as
+    they are.
+
+    Args:
+        x, y: (n,) abscissae (increasing) and values.
+        max_points: the most samples drawn per curve (>= 4).
+        log_y: the curve is drawn on a log axis, where the lowest *positive* sample of a
+            bin is its lowest drawn point: it is kept too.
+
+    Returns:
+        (x, y) at the kept samples, in their order.
+    """
+    x, y = np.asarray(x), np.asarray(y, dtype=float)
+    n = y.size
+    if n <= max_points:
+        return x, y
+    size = -(-n // (max_points // 4))  # samples per bin, the last bin may be shorter
+    bins = -(-n // size)
+    padded = np.concatenate([y, np.full(bins * size - n, y[-1])]).reshape(bins, size)
+    finite = np.isfinite(padded).all(axis=1)
+    safe = np.where(finite[:, None], padded, 0.0)
+    starts = np.arange(bins) * size
+    keep = [
+        starts,
+        starts + np.argmin(safe, axis=1),
+        starts + np.argmax(safe, axis=1),
+        np.minimum(starts + size - 1, n - 1),
+    ]
+    if log_y:
+        keep.append(starts + np.argmin(np.where(safe > 0.0, safe, np.inf), axis=1))
+    keep += [np.flatnonzero(np.repeat(~finite, size)[:n])]  # whole bins around NaN/inf
+    index = np.unique(np.minimum(np.concatenate(keep), n - 1))  # padding -> the last sample
+    return x[index], y[index]
 
 
 def _figure(title: str, size: tuple[float, float] = FIGSIZE) -> tuple[Figure, Axes]:
@@ -104,8 +157,14 @@ def _mark_failures(ax: Axes, run: Any) -> int:
     return 1
 
 
-def _legend(ax: Axes, n: int) -> None:
-    if n:
+def _legend(ax: Axes, n: int, *, outside: bool = False) -> None:
+    """The legend of ``n`` entries: right of the axes (``outside``: time plots, whose
+    curves span the whole width), else where it covers the fewest samples (``"best"``)."""
+    if not n:
+        return
+    if outside:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small")
+    else:
         ax.legend(loc="best", fontsize="small", ncol=1 + n // 8)
 
 
@@ -122,14 +181,14 @@ def _time_plot(
 ) -> Path:
     fig, ax = _figure(f"{run.name}: {title}")
     for i, (label, y) in enumerate(curves):
-        ax.plot(run.t, y, label=label, **line_style(i, len(curves)))
+        ax.plot(*envelope(run.t, y, log_y=log_y), label=label, **line_style(i, len(curves)))
     _mark_events(ax, windows)
     n_fail = _mark_failures(ax, run) if failures else 0
     if log_y:
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
-    _legend(ax, len(curves) + 2 * bool(windows) + n_fail)
+    _legend(ax, len(curves) + 2 * bool(windows) + n_fail, outside=True)
     return save_figure(fig, path)
 
 
@@ -193,7 +252,7 @@ def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
             f"{limit * 1e6:.0f} µs; {int(above.sum())} steps above, max {np.nanmax(us):.0f} µs)"
         )
     fig, ax = _figure(title)
-    ax.plot(run.t, us, lw=0.8, color="tab:blue", label="step time")
+    ax.plot(*envelope(run.t, us), lw=0.8, color="tab:blue", label="step time")
     if limit is not None:
         ax.set_ylim(bottom=0.0, top=limit * 1e6)
         ax.plot(
@@ -209,7 +268,8 @@ def _timing(run: Any, windows: list[EventWindow], path: Path) -> Path:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("step time [µs]", color="tab:blue")
     qp_ax = ax.twinx()
-    qp_ax.step(run.t, run.qp_count, where="post", color="tab:green", lw=1.0, label="QPs")
+    qp_t, qp_n = envelope(run.t, run.qp_count)
+    qp_ax.step(qp_t, qp_n, where="post", color="tab:green", lw=1.0, label="QPs")
     qp_ax.set_ylabel("QPs per step [-]", color="tab:green")
     qp_ax.set_ylim(bottom=0, top=max(1, int(run.qp_count.max(initial=0))) + 1)
     handles, labels = ax.get_legend_handles_labels()
