@@ -199,17 +199,20 @@ def test_bad_input_needing_the_model(change, key, tmp_path):
 
 
 @pytest.mark.parametrize("mode", ["step", "fused"])
-def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode):
+@pytest.mark.parametrize("name", ["planar_insertion_hqp", "singularity_hqp"])
+def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode, name):
     """Rows that turn NaN once the arm moves (dq != 0, from step 1 on): every such step
     fails with the task named, on the compiled step (the task Function counts the unusable
-    numbers before any solve) and on the numpy path alike; no QP runs on them."""
+    numbers before any solve) and on the numpy path alike; no QP runs on them; a task
+    split by its singular directions too (no QR of NaN rows, no crash)."""
     import casadi as ca
 
     from analyzer.simulation.evaluator import CompiledEvaluator
     from analyzer.simulation.setup import unusable_count
 
-    case = short_case("planar_insertion_hqp", duration=0.01).with_controller_options(mode=mode)
+    case = short_case(name, duration=0.01).with_controller_options(mode=mode)
     setup = prepare(case)
+    assert setup.layouts[0].name == "ee" and (name == "singularity_hqp") == bool(setup.split)
     f = setup.task_eval.function
     q, dq, p = (ca.MX.sym(n, f.size1_in(i)) for i, n in enumerate(("q", "dq", "p")))
     out = f(q, dq, p)

@@ -66,6 +66,18 @@ def sample_steps(plan: np.ndarray, per_plan: int = 3) -> list[int]:
     return sorted(out)
 
 
+def held_plans(setup, controller) -> np.ndarray:
+    """The plan (an index in order of first use) of every control step of the schedule,
+    the state held at q0, dq0 (as :func:`open_loop`, also for cases with splits)."""
+    q, dq = held_state(setup.case)
+    seen: dict[int, int] = {}
+    plans = []
+    for k in range(setup.case.steps + 1):
+        compiled, _ = plan_of(controller, step_input(setup, k * setup.case.dt, q, dq))
+        plans.append(seen.setdefault(id(compiled), len(seen)))
+    return np.array(plans)
+
+
 # --------------------------------------------------------------------------- step_input
 
 
@@ -108,7 +120,7 @@ def test_compiled_step_equals_the_reference_path(name: str) -> None:
     """ONE Function (model + every QP) == per-QP Python calls, same solver, on every plan."""
     setup = prepare(compressed_case(name, 0.4))
     if setup.split:
-        pytest.skip("singular split (numpy QR): not one Function, see the refusal test")
+        pytest.skip("singular split (numpy QR): the open loop refuses it, see the refusal test")
     solver = setup.case.controller_options.get("solver", "qpoases")
     loop = open_loop(setup, solver=solver)
     steps = sample_steps(loop.plan)
@@ -126,9 +138,7 @@ def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_pat
     """A closed-loop run through StepRunner (default) == one through per-QP Python calls."""
     case = compressed_case(name, 0.2)
     setup = prepare(case)
-    if setup.split:
-        pytest.skip("singular split (numpy QR): the run keeps the controller's fused path")
-    assert StepRunner.applies(setup)  # the default of every other HQP case
+    assert StepRunner.applies(setup)  # the default of every HQP case, singular splits too
     runs = {}
     for mode in ("step", "reference"):
         path = tmp_path / f"{mode}.mcap"
@@ -160,13 +170,10 @@ def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str)
     damping, u = 0, not the torque's)."""
     name, _, level = name.partition("@")
     setup = prepare(compressed_case(name, 0.4, **({"level": level} if level else {})))
-    if setup.split:
-        pytest.skip("singular split: the run keeps the controller's fused path")
     q, dq = held_state(setup.case)
     controller = hqp_controller(setup, mode="fused")
-    loop = open_loop(setup, solver=controller.solver)
     with StepRunner(setup) as runner:
-        for k in sample_steps(loop.plan):
+        for k in sample_steps(held_plans(setup, controller)):
             t = k * setup.case.dt
             inp = step_input(setup, t, q, dq)
             got = runner(inp, task_parameters(setup, t))
@@ -174,16 +181,20 @@ def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str)
             assert got.found and expected.found
             out = setup.task_eval(q, dq, task_parameters(setup, t))
             A, lo, up = out[0], out[1], out[2]
+            # the tasks' rows, unscaled, then the split sub-tasks' (rows of the scaled
+            # task, so divided by sqrt(weight)), in the order of the step's residuals
+            boxes = [(A[lay.rows], lo[lay.rows], up[lay.rows], 1.0) for lay in setup.layouts]
+            for sub, task, _, _ in runner.split_input.subs:
+                r, sw = inp.tasks[sub], setup.row_specs[task][1]
+                boxes.append((r.A, r.lower, r.upper, sw))
             for column, u in enumerate((expected.command, *expected.level_commands)):
-                for i, lay in enumerate(setup.layouts):
-                    r = A[lay.rows] @ u
-                    gap = np.maximum(lo[lay.rows] - r, 0.0) + np.maximum(r - up[lay.rows], 0.0)
-                    assert abs(got.task_residuals[i, column] - np.linalg.norm(gap)) < 1e-8, (
-                        k,
-                        lay.name,
-                        column,
-                    )
-            assert got.task_residuals.shape == (len(setup.layouts), 1 + len(inp.new))
+                for i, (A_i, lo_i, up_i, scale) in enumerate(boxes):
+                    r = A_i @ u
+                    gap = np.maximum(lo_i - r, 0.0) + np.maximum(r - up_i, 0.0)
+                    distance = np.linalg.norm(gap) / scale
+                    assert abs(got.task_residuals[i, column] - distance) < 1e-8, (k, i, column)
+            assert got.task_residuals.shape == (len(boxes), 1 + len(inp.new))
+    assert bool(setup.split) == (len(boxes) > len(setup.layouts))
 
 
 def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(

@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
+import scipy.linalg
 import scipy.optimize
 
 from analyzer.errors import CaseError
@@ -628,6 +629,27 @@ def test_split_singular_is_sign_consistent_under_small_perturbations():
         (B_ns, _, _), (B_s, _, _) = split_singular(B, np.zeros(3), np.zeros(3))
         np.testing.assert_allclose(B_ns, A_ns, atol=1e-6)
         np.testing.assert_allclose(B_s, A_s, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(6, 7), (3, 7), (1, 7), (3, 3), (5, 3)])
+def test_pivoted_qr_is_scipys_bit_for_bit(shape):
+    """The direct LAPACK calls give scipy.linalg.qr(pivoting=True)'s Q and P exactly, for
+    wide, square and tall rows, near-singular and with repeated columns."""
+    from analyzer.tasks.singular_split import pivoted_qr
+
+    rng = np.random.default_rng(shape[0] * 10 + shape[1])
+    for i in range(60):
+        A = rng.standard_normal(shape)
+        if i % 3 == 0:
+            A[-1] = 1e-3 * A[0] + 1e-9 * A[-1]  # nearly dependent rows
+        if i % 4 == 0 and shape[1] > 2:
+            A[:, 1] = A[:, 2]  # equal columns: a tie for the pivot
+        Q_ref, _, perm_ref = scipy.linalg.qr(A, pivoting=True)
+        Q, perm = pivoted_qr(A)
+        np.testing.assert_array_equal(Q, Q_ref)
+        np.testing.assert_array_equal(perm, perm_ref)
+    with pytest.raises(ValueError, match="infs or NaNs"):
+        pivoted_qr(np.full(shape, np.nan))
 
 
 def test_manipulability_is_the_product_of_singular_values():

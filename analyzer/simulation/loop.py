@@ -301,7 +301,9 @@ def _non_finite_task(
     finite = np.isfinite(A).all() and not np.isnan(lo).any() and not np.isnan(up).any()
     if finite and not split:
         return ""
-    for name, r in rows.items():
+    subs = {f"{n}.{part}" for n in rows for part in ("ns", "s")}  # of split tasks
+    for name in [*(n for n in rows if n not in subs), *(n for n in rows if n in subs)]:
+        r = rows[name]
         if not np.all(np.isfinite(r.A)) or np.isnan(r.lower).any() or np.isnan(r.upper).any():
             return f"non-finite rows of task {name!r}"
     return ""
@@ -412,7 +414,13 @@ class _TaskBook:
             self._truncation[key] = (usable, level[usable])
         return self._truncation[key]
 
-    def store(self, k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err) -> None:
+    def store(
+        self, k, state, stacks, rows, splits, activation, u, res, A, lo, up, val, tgt, err
+    ) -> None:
+        """Step k's task columns. ``stacks``: the step's (old, new) stacks with the split
+        tasks expanded; ``rows``: the task rows when the step had them in numpy (else
+        None: the compiled step's residuals hold the sub-tasks' too); ``splits``: each
+        split task's :class:`~analyzer.simulation.setup.SplitTask` (None: from ``rows``)."""
         rec = self.record
         cols_v = self.value_cols
         rec.values[k, cols_v] = val
@@ -429,44 +437,61 @@ class _TaskBook:
             commands = np.column_stack((u, *lc)) if lc else u[:, None]
             v = box_violation(A @ commands, lo[:, None], up[:, None])
             per_column = np.sqrt(np.add.reduceat(v * v, self.row_starts, axis=0))
-        rec.residuals[k, cols] = per_column[:, 0]
+        n_tasks, transition = len(self.names), self.setup.case.transition
+        rec.residuals[k, cols] = per_column[:n_tasks, 0]
         trunc = self.nan_tasks.copy()
         usable, at = self.truncation(state.old, state.new, per_column.shape[1] - 1)
         if usable.size:
             trunc[usable] = per_column[usable, at + 1]
         rec.activations[k, cols] = self.activations(state.old, state.new, state.beta, activation)
-        for i, name, c_ns, c_s in self.split:
+        for j, (i, name, c_ns, c_s) in enumerate(self.split):
             trunc[i] = np.nan  # the controller sees only the sub-tasks
-            self._store_split(k, name, c_ns, c_s, inp, rows, activation, u, res)
+            if rows is None:  # the compiled step: its residuals hold the sub-tasks' rows
+                w, sub_residuals = splits[name].manipulability, per_column[n_tasks + 2 * j :]
+            else:
+                from analyzer.tasks.singular_split import manipulability
+
+                w, sub_residuals = manipulability(rows[name].A), None
+            for row, (sub, col) in enumerate(((f"{name}.ns", c_ns), (f"{name}.s", c_s))):
+                level, in_new, in_old = self._sub_task(*stacks, sub)
+                if sub_residuals is not None:
+                    solved = in_new and 0 <= level < sub_residuals.shape[1] - 1
+                    residual = sub_residuals[row, 0]
+                    truncated = sub_residuals[row, level + 1] if solved else np.nan
+                else:
+                    residual, truncated = self._sub_residuals(
+                        name, rows[sub], level, in_new, u, res
+                    )
+                h = applied_activation(
+                    in_old, in_new, state.beta, activation.get(sub, 1.0), transition
+                )
+                self._store_sub(k, name, col, w, level, residual, truncated, float(h))
         rec.truncated[k, cols] = trunc
 
-    def _store_split(self, k, name, c_ns, c_s, inp, rows, activation, u, res) -> None:
-        """A split task ``n`` (Kim 2019 eq. (20)-(22)): its sub-tasks ``n.ns`` and ``n.s``,
-        whose value is the manipulability sqrt(det(A A^T)) of ``n`` that drives the
+    def _store_sub(self, k, name, col, w, level, residual, truncated, activation) -> None:
+        """A sub-task ``n.ns`` or ``n.s`` of a split task ``n`` (Kim 2019 eq. (20)-(22)),
+        whose value is the manipulability sqrt(det(A A^T)) of ``n`` (``w``) that drives the
         activation of ``n.s`` and whose target is the ``w_max`` above which ``n.s`` is full."""
-        from analyzer.tasks.singular_split import manipulability
-
         rec = self.record
-        w, w_max = manipulability(rows[name].A), self.setup.split[name].w_max
+        w_max = self.setup.split[name].w_max
+        d = rec.dims[col]
+        rec.values[k, d], rec.targets[k, d], rec.errors[k, d] = w, w_max, w_max - w
+        rec.error_norms[k, col] = abs(w_max - w)
+        rec.levels[k, col] = level
+        rec.residuals[k, col] = residual
+        rec.truncated[k, col] = truncated
+        rec.activations[k, col] = activation
+
+    def _sub_residuals(self, name, r, level, in_new, u, res) -> tuple[float, float]:
+        """A sub-task's residual and truncated residual from its rows ``r`` in numpy (the
+        controller's paths, with their level commands), in task units."""
         sw = self.setup.row_specs[name][1]
-        transition = self.setup.case.transition
-        for sub, col in ((f"{name}.ns", c_ns), (f"{name}.s", c_s)):
-            d = rec.dims[col]
-            rec.values[k, d], rec.targets[k, d], rec.errors[k, d] = w, w_max, w_max - w
-            rec.error_norms[k, col] = abs(w_max - w)
-            r = rows[sub]
-            level, in_new, in_old = self._sub_task(inp.old, inp.new, sub)
-            rec.levels[k, col] = level
-            rec.residuals[k, col] = np.linalg.norm(box_violation(r.A @ u, r.lower, r.upper)) / sw
-            trunc = np.nan
-            if 0 <= level < len(res.level_commands) and in_new:
-                v = box_violation(r.A @ res.level_commands[level], r.lower, r.upper)
-                trunc = np.linalg.norm(v) / sw
-            rec.truncated[k, col] = trunc
-            h_state = activation.get(sub, 1.0)
-            rec.activations[k, col] = float(
-                applied_activation(in_old, in_new, inp.beta, h_state, transition)
-            )
+        residual = np.linalg.norm(box_violation(r.A @ u, r.lower, r.upper)) / sw
+        truncated = np.nan
+        if 0 <= level < len(res.level_commands) and in_new:
+            v = box_violation(r.A @ res.level_commands[level], r.lower, r.upper)
+            truncated = np.linalg.norm(v) / sw
+        return residual, truncated
 
     def _sub_task(self, old: Stack, new: Stack, sub: str) -> tuple[int, bool, bool]:
         """A split sub-task's level (new stack first, else old, else -1) and whether it is
@@ -576,6 +601,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 lay.name: TaskShape(lay.rows.stop - lay.rows.start, lay.equality)
                 for lay in setup.layouts
             }
+            for sub, task, n_rows, _ in () if runner is None else runner.split_input.subs:
+                shapes[sub] = TaskShape(n_rows, shapes[task].equality)  # split sub-tasks
             for k in range(steps + 1):
                 t = k * dt
                 state = setup.schedule.state(t)
@@ -592,16 +619,19 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 M, h = (None, None) if velocity else (out[7], out[8])
                 if k == 0 and torque:
                     last_cmd = h.copy()  # fallback before any good step: hold u = 0 (tau = h)
-                res, inp, rows = None, None, None  # a compiled step needs no rows in Python
+                res, rows, splits = None, None, None  # a compiled step needs no rows in Python
+                stacks = (expand(state.old), expand(state.new))
                 if runner is not None and out[-1][0] == 0.0:  # usable rows: the compiled step
                     activation = state_activations(setup, sig)
-                    query = PlanQuery(
-                        expand(state.old), expand(state.new), state.beta, activation, shapes
-                    )
+                    split = None
+                    if setup.split:  # the sub-tasks' rows (numpy QR), an input of the step
+                        split, splits = runner.split(A, lo, up)
+                        activation.update((s.s.name, s.activation) for s in splits.values())
+                    query = PlanQuery(*stacks, state.beta, activation, shapes)
                     built = plans_built(runner)
                     t0 = time.perf_counter_ns()
                     try:  # the rows are evaluated inside its Function
-                        res = runner.solve(query, q, dq, p)
+                        res = runner.solve(query, q, dq, p, split)
                     except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
                         res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
                     step_time = (time.perf_counter_ns() - t0) * 1e-9
@@ -612,8 +642,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                         q=q.copy(),
                         dq=dq.copy(),
                         tasks=rows,
-                        old=expand(state.old),
-                        new=expand(state.new),
+                        old=stacks[0],
+                        new=stacks[1],
                         beta=state.beta,
                         activation=activation,
                         mass_matrix=None if M is None else M.copy(),
@@ -639,7 +669,9 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     cmd = last_cmd
                     u = np.linalg.solve(M, cmd - h) if torque else cmd
                 record.store_step(k, t, to_ns(t), q, dq, cmd, state.new)
-                book.store(k, state, inp, rows, activation, u, res, A, lo, up, val, tgt, err)
+                book.store(
+                    k, state, stacks, rows, splits, activation, u, res, A, lo, up, val, tgt, err
+                )
                 if conclude(k, t, res, ok, step_time, built) or k == steps:
                     break
                 q, dq = integrate(setup, q, dq, u, cmd, dt, None if velocity else (M, h))

@@ -280,7 +280,7 @@ def state_activations(setup: Setup, sig: np.ndarray) -> dict[str, float]:
 def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[str, float]]:
     """The rows of every task at a step and the state-driven activations; a task split by
     its singular directions (Kim 2019 eq. (20)-(22)) adds, just before it, the rows of its
-    sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s``.
+    sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s`` (:func:`split_task`).
 
     A task weight w within its level scales its rows by sqrt(w): the level then minimises
     sum_i w_i |slack_i|^2 while every row keeps its own feasible set. The rows are new
@@ -288,21 +288,65 @@ def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[s
     """
     activation = state_activations(setup, sig)
     rows: dict[str, TaskRows] = {}
-    for name, (lay, sw) in setup.row_specs.items():
-        r = TaskRows(name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
-        spec = setup.split.get(name)
-        if spec is not None:
-            from analyzer.activation import manipulability_activation
-            from analyzer.tasks.singular_split import manipulability, split_singular
-
-            (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(r.A, r.lower, r.upper)
-            rows[f"{name}.ns"] = TaskRows(f"{name}.ns", a_ns, l_ns, u_ns, lay.equality)
-            rows[f"{name}.s"] = TaskRows(f"{name}.s", a_s, l_s, u_s, lay.equality)
-            activation[f"{name}.s"] = float(
-                manipulability_activation(manipulability(r.A), spec.w_min, spec.w_max)
-            )
+    for name in setup.row_specs:
+        r = scaled_rows(setup, name, A, lo, up)
+        if name in setup.split:
+            split = split_task(setup, r)
+            rows[split.ns.name], rows[split.s.name] = split.ns, split.s
+            activation[split.s.name] = split.activation
         rows[name] = r
     return rows, activation
+
+
+def scaled_rows(setup: Setup, name: str, A, lo, up) -> TaskRows:
+    """Task ``name``'s rows of the task Function's outputs, scaled by sqrt(weight)
+    (new arrays)."""
+    lay, sw = setup.row_specs[name]
+    return TaskRows(name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
+
+
+@dataclass(frozen=True)
+class SplitTask:
+    """A task split by its singular directions at one step (Kim 2019 Sec. IV-B).
+
+    Attributes:
+        ns, s: the rows of the sub-tasks ``n.ns`` (non-singular directions) and ``n.s``
+            (the singular one), from the task's scaled rows.
+        manipulability: ``sqrt(det(A Aᵀ))`` of the task's rows as the controller sees
+            them (scaled by sqrt(weight)).
+        activation: the activation of ``n.s`` from the manipulability.
+    """
+
+    ns: TaskRows
+    s: TaskRows
+    manipulability: float
+    activation: float
+
+
+def split_task(setup: Setup, rows: TaskRows) -> SplitTask:
+    """The split of a task's (scaled) rows into its sub-tasks (Kim 2019 eq. (20)-(22),
+    :func:`analyzer.tasks.singular_split.split_singular`) and the activation of the
+    singular one (Kim 2019 Fig. 5(b))."""
+    from analyzer.activation import manipulability_activation
+    from analyzer.tasks.singular_split import manipulability, split_singular, split_sizes
+
+    spec = setup.split[rows.name]
+    m, n = rows.A.shape
+    if not np.isfinite(rows.A).all():  # no QR: NaN sub-tasks, the step fails naming the task
+        nan = [
+            (np.full((k, n), np.nan), np.full(k, np.nan), np.full(k, np.nan))
+            for k in split_sizes(m)
+        ]
+        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = nan
+    else:
+        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(rows.A, rows.lower, rows.upper)
+    w = manipulability(rows.A)
+    return SplitTask(
+        TaskRows(f"{rows.name}.ns", a_ns, l_ns, u_ns, rows.equality),
+        TaskRows(f"{rows.name}.s", a_s, l_s, u_s, rows.equality),
+        w,
+        float(manipulability_activation(w, spec.w_min, spec.w_max)),
+    )
 
 
 def task_parameters(setup: Setup, t: float) -> np.ndarray:

@@ -30,8 +30,11 @@ What is not inside the Function, and why:
   (:class:`StepRunner`) sets ``error_on_fail = true``, so a failed QP stops the evaluation
   with an error, and only then reads the conic statistics to name the QP (reading them
   every step costs ≈ 5 µs per QP, results/BENCH.md);
-* tasks split by the singular-direction QR (``singular_split``), computed in numpy:
-  :class:`StepFunction` refuses cases that use them.
+* the split of a task by its singular directions (Kim 2019 eq. (20)-(22): a
+  column-pivoted QR with a sign rule, :mod:`analyzer.tasks.singular_split`), computed in
+  numpy from the task Function's rows: a run's step Function of such a case takes the
+  sub-tasks' rows as one more input, ``split`` (:class:`SplitInput`); the exported C
+  and the open loop refuse these cases.
 
 :func:`step_input` builds the :class:`StepInput` the run loop would build at a chosen
 state, from the same compiled task Function and row assembly, for tests and benches.
@@ -44,20 +47,23 @@ import math
 import os
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from analyzer.controllers.base import PlanQuery, StepInput, StepResult
+from analyzer.controllers.base import PlanQuery, StepInput, StepResult, TaskRows
 from analyzer.errors import AnalyzerError
 from analyzer.simulation.evaluator import CompiledEvaluator
 from analyzer.simulation.setup import (
     Setup,
+    SplitTask,
     build_task_function,
     expand_stack,
+    scaled_rows,
+    split_task,
     task_parameters,
     task_rows,
 )
@@ -184,6 +190,66 @@ class StepLayout:
     tasks: tuple[str, ...]
 
 
+@dataclass(frozen=True)
+class SplitInput:
+    """The ``split`` input of a run's step Function: the rows of every split sub-task.
+
+    Per sub-task (``n.ns`` then ``n.s`` of every split task ``n``, in case order): its
+    rows A (column-major), lower and upper, packed one after the other. The rows are
+    those the controller's paths get (:func:`analyzer.simulation.setup.task_rows`): the
+    split of the task's rows scaled by sqrt(weight), so they enter the plan unscaled.
+
+    Attributes:
+        subs: (sub-task, task, rows, offset) of each sub-task.
+        size: length of the input.
+        nq: joints (columns of A).
+    """
+
+    subs: tuple[tuple[str, str, int, int], ...]
+    size: int
+    nq: int
+
+    @classmethod
+    def of(cls, setup: Setup) -> SplitInput:
+        """The layout of the split tasks of ``setup``'s case (empty without any)."""
+        from analyzer.tasks.singular_split import split_sizes
+
+        nq, offset, subs = setup.model.nq, 0, []
+        for lay in setup.layouts:
+            if lay.name in setup.split:
+                sizes = split_sizes(lay.rows.stop - lay.rows.start)
+                for suffix, rows in zip(("ns", "s"), sizes, strict=True):
+                    subs.append((f"{lay.name}.{suffix}", lay.name, rows, offset))
+                    offset += rows * (nq + 2)
+        return cls(tuple(subs), offset, nq)
+
+    def vector(self, rows: Mapping[str, TaskRows]) -> np.ndarray:
+        """The input holding the sub-tasks' ``rows`` (by sub-task name)."""
+        out = np.zeros(self.size)
+        for sub, _, n_rows, offset in self.subs:
+            r, n = rows[sub], n_rows * self.nq
+            out[offset : offset + n] = r.A.ravel(order="F")
+            out[offset + n : offset + n + n_rows] = r.lower
+            out[offset + n + n_rows : offset + n + 2 * n_rows] = r.upper
+        return out
+
+    def pack(self, setup: Setup, A, lo, up) -> tuple[np.ndarray, dict[str, SplitTask]]:
+        """The input at a step from the task Function's rows, and each task's split."""
+        splits = {
+            task: split_task(setup, scaled_rows(setup, task, A, lo, up))
+            for task in dict.fromkeys(task for _, task, _, _ in self.subs)
+        }
+        rows = {r.name: r for split in splits.values() for r in (split.ns, split.s)}
+        return self.vector(rows), splits
+
+    def rows(self, x: ca.MX, sub: str) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """(A, lower, upper) of sub-task ``sub`` in the input ``x``."""
+        _, _, rows, offset = next(s for s in self.subs if s[0] == sub)
+        n = rows * self.nq
+        A = ca.reshape(x[offset : offset + n], rows, self.nq)
+        return A, x[offset + n : offset + n + rows], x[offset + n + rows : offset + n + 2 * rows]
+
+
 class StepFunction:
     """ONE CasADi Function of a plan: task model, row scaling and every QP of the step.
 
@@ -202,11 +268,15 @@ class StepFunction:
             share one among several plans).
         residuals: also output ``residuals`` (n_tasks, nodes + 2): every task's residual
             for the command, the solution of each QP in solve order and the free command
-            (no level solved: u = 0, or τ = 0 at the torque level), :func:`task_residuals`.
+            (no level solved: u = 0, or τ = 0 at the torque level), :func:`task_residuals`;
+            with ``split``, the sub-tasks' rows follow the tasks' (:attr:`SplitInput.subs`
+            order).
+        split: the case splits tasks by their singular directions: take the sub-tasks'
+            rows as the last input, ``split`` (:class:`SplitInput`).
 
     Raises:
         AnalyzerError: the plan is not fused, or the case splits tasks by singular
-            directions (computed in numpy, not expressible here).
+            directions (computed in numpy) and ``split`` is False.
     """
 
     def __init__(
@@ -217,10 +287,11 @@ class StepFunction:
         tasks: ca.Function | None = None,
         *,
         residuals: bool = False,
+        split: bool = False,
     ) -> None:
         if compiled.mode != "fused":
             raise AnalyzerError(f"step {name!r}: expected a fused plan, got mode {compiled.mode!r}")
-        if setup.split:
+        if setup.split and not split:
             raise AnalyzerError(
                 f"{setup.case.file}: tasks {sorted(setup.split)}: expected tasks without a "
                 "singular split (the split is computed in numpy, outside CasADi)"
@@ -233,27 +304,44 @@ class StepFunction:
         self.layout = StepLayout(nq, n_params, weights, len(compiled.nodes), compiled.tasks)
         q, dq = ca.MX.sym("q", nq), ca.MX.sym("dq", nq)
         p, w = ca.MX.sym("p", n_params), ca.MX.sym("weights", len(weights))
+        inputs, input_names = [q, dq, p, w], list(STEP_INPUTS)
         out = task_fn(q, dq, p)
         A, lo, up = out[0], out[1], out[2]
         where = {lay.name: lay.rows for lay in setup.layouts}
-        # the plan's tasks in its row order, each scaled by sqrt(weight) (_task_rows): one
-        # selection (and one product) per matrix
-        index = [i for t in compiled.tasks for i in range(A.shape[0])[where[t]]]
-        scale = np.concatenate(
-            [
-                np.full(len(range(A.shape[0])[where[t]]), math.sqrt(setup.tasks[t].weight))
-                for t in compiled.tasks
+        layout = SplitInput.of(setup) if split else SplitInput((), 0, nq)
+        x_split = ca.MX.sym("split", layout.size)
+        if split:
+            inputs.append(x_split)
+            input_names.append("split")
+
+        def selected(tasks: Sequence[str]) -> tuple[ca.MX, ca.MX, ca.MX]:
+            """The rows of ``tasks`` (of the task Function) in order, each scaled by
+            sqrt(weight) (task_rows): one selection (and one product) per matrix."""
+            index = [i for t in tasks for i in range(A.shape[0])[where[t]]]
+            scale = np.concatenate(
+                [
+                    np.full(len(range(A.shape[0])[where[t]]), math.sqrt(setup.tasks[t].weight))
+                    for t in tasks
+                ]
+                or [np.zeros(0)]
+            )
+
+            def stacked(x: ca.MX) -> ca.MX:
+                rows = x[index, :]
+                if np.all(scale == 1.0):
+                    return rows
+                return rows * ca.repmat(ca.DM(scale), 1, x.shape[1])
+
+            return stacked(A), stacked(lo), stacked(up)
+
+        subs = {sub for sub, *_ in layout.subs}
+        if not subs.intersection(compiled.tasks):
+            A_plan, lo_plan, up_plan = selected(compiled.tasks)
+        else:  # sub-tasks' rows from the split input, the others' as above
+            parts = [
+                layout.rows(x_split, t) if t in subs else selected([t]) for t in compiled.tasks
             ]
-            or [np.zeros(0)]
-        )
-
-        def stacked(x: ca.MX) -> ca.MX:
-            rows = x[index, :]
-            if np.all(scale == 1.0):
-                return rows
-            return rows * ca.repmat(ca.DM(scale), 1, x.shape[1])
-
-        A_plan, lo_plan, up_plan = stacked(A), stacked(lo), stacked(up)
+            A_plan, lo_plan, up_plan = (ca.vertcat(*(r[i] for r in parts)) for i in range(3))
         if setup.case.level == "velocity":
             M, h = ca.MX.zeros(nq, nq), ca.MX.zeros(nq)
         else:
@@ -268,9 +356,26 @@ class StepFunction:
             torque = setup.case.level == "torque"
             free = ca.solve(M, -h) if torque else ca.MX.zeros(nq)
             commands = ca.horzcat(u, ca.reshape(node_u, nq, len(compiled.nodes)), free)
-            outputs.append(task_residuals(setup, A, lo, up, commands))
+            residual = task_residuals(setup, A, lo, up, commands)
+            if layout.subs:
+                scales = [setup.row_specs[task][1] for _, task, _, _ in layout.subs]
+                sub_rows = [layout.rows(x_split, sub) for sub, *_ in layout.subs]
+                residual = ca.vertcat(residual, box_residuals(sub_rows, scales, commands))
+            outputs.append(residual)
             names.append("residuals")
-        self.function = ca.Function(name, [q, dq, p, w], outputs, list(STEP_INPUTS), names)
+        self.function = ca.Function(name, inputs, outputs, input_names, names)
+
+
+def squared_violation(A: ca.MX, lo: ca.MX, up: ca.MX, commands: ca.MX) -> ca.MX:
+    """Square of the distance of each row of ``A u`` to [lo, up], for each column u of
+    ``commands`` (:func:`analyzer.simulation.record.box_violation` in CasADi)."""
+    from analyzer.simulation.record import box_violation
+
+    n = commands.shape[1]
+    violation = box_violation(
+        ca.mtimes(A, commands), ca.repmat(lo, 1, n), ca.repmat(up, 1, n), maximum=ca.fmax
+    )
+    return violation * violation
 
 
 def task_residuals(setup: Setup, A: ca.MX, lo: ca.MX, up: ca.MX, commands: ca.MX) -> ca.MX:
@@ -285,14 +390,22 @@ def task_residuals(setup: Setup, A: ca.MX, lo: ca.MX, up: ca.MX, commands: ca.MX
     keeps it, but the step never gets NaN rows (the task Function's ``unusable`` count)
     and its commands are checked finite before the residuals are used.
     """
-    from analyzer.simulation.record import box_violation
-
-    n = commands.shape[1]
-    violation = box_violation(
-        ca.mtimes(A, commands), ca.repmat(lo, 1, n), ca.repmat(up, 1, n), maximum=ca.fmax
-    )
-    squares = violation * violation
+    squares = squared_violation(A, lo, up, commands)
     return ca.sqrt(ca.vertcat(*(ca.sum1(squares[lay.rows, :]) for lay in setup.layouts)))
+
+
+def box_residuals(
+    rows: Sequence[tuple[ca.MX, ca.MX, ca.MX]], scales: Sequence[float], commands: ca.MX
+) -> ca.MX:
+    """Residual of each task of ``rows`` ((A, lower, upper), rows scaled by ``scales``)
+    for each column of ``commands``, in task units, shape (len(rows), n) (the split
+    sub-tasks' residuals, as :func:`task_residuals`)."""
+    return ca.vertcat(
+        *(
+            ca.sqrt(ca.sum1(squared_violation(A, lo, up, commands))) / scale
+            for (A, lo, up), scale in zip(rows, scales, strict=True)
+        )
+    )
 
 
 def step_evaluator(step: StepFunction, *, codegen: bool = False) -> CompiledEvaluator:
@@ -351,8 +464,12 @@ class StepRunner:
     go to temporary buffers; what a failed evaluation wrote is dropped (the step's status
     says what failed), anything else is passed on to stderr by :meth:`close`.
 
+    A case that splits tasks by their singular directions: the split is computed in
+    numpy each step (:meth:`split`) and handed to the step Function as its ``split``
+    input (:class:`SplitInput`); the step's residuals then also hold the sub-tasks'.
+
     Args:
-        setup: a prepared HQP case without singular splits (:meth:`applies`).
+        setup: a prepared HQP case (:meth:`applies`).
     """
 
     def __init__(self, setup: Setup) -> None:
@@ -364,6 +481,7 @@ class StepRunner:
         self.setup = setup
         self.nq = setup.model.nq
         self._tasks = setup.task_eval.function
+        self.split_input = SplitInput.of(setup)
         self._steps: dict[Any, tuple[CompiledEvaluator, dict[str, Any]]] = {}
         self._columns: dict[tuple[Any, Stack], list[int]] = {}
         self._built = 0
@@ -377,9 +495,9 @@ class StepRunner:
 
     @staticmethod
     def applies(setup: Setup) -> bool:
-        """True for an HQP case in mode ``step`` without singular splits."""
+        """True for an HQP case in mode ``step``."""
         mode = getattr(setup.controller, "mode", None)
-        return setup.case.controller == "hqp" and mode == "step" and not setup.split
+        return setup.case.controller == "hqp" and mode == "step"
 
     @property
     def plans_built(self) -> int:
@@ -410,7 +528,9 @@ class StepRunner:
         """The evaluator and the (shared, read-only) extras of ``compiled``'s step."""
         if compiled not in self._steps:
             name = f"run_step_{self._built}"
-            step = StepFunction(self.setup, compiled, name, self._tasks, residuals=True)
+            split = bool(self.setup.split)
+            tasks = self._tasks
+            step = StepFunction(self.setup, compiled, name, tasks, residuals=True, split=split)
             extras = {
                 "solver": self.controller.solver,
                 "mode": "step",
@@ -422,16 +542,28 @@ class StepRunner:
         return self._steps[compiled]
 
     def __call__(self, inp: StepInput, p: np.ndarray) -> StepResult:
-        """One control step at ``inp`` (its q, dq, stacks, β, activations) and parameters p
-        (:meth:`solve`)."""
-        return self.solve(inp, inp.q, inp.dq, p)
+        """One control step at ``inp`` (its q, dq, stacks, β, activations, and the split
+        sub-tasks' rows) and parameters p (:meth:`solve`)."""
+        split = self.split_input.vector(inp.tasks) if self.split_input.subs else None
+        return self.solve(inp, inp.q, inp.dq, p, split)
+
+    def split(self, A: np.ndarray, lo: np.ndarray, up: np.ndarray):
+        """The ``split`` input of a step from the task Function's rows, and each split
+        task's :class:`~analyzer.simulation.setup.SplitTask` (:meth:`SplitInput.pack`)."""
+        return self.split_input.pack(self.setup, A, lo, up)
 
     def solve(
-        self, query: StepInput | PlanQuery, q: np.ndarray, dq: np.ndarray, p: np.ndarray
+        self,
+        query: StepInput | PlanQuery,
+        q: np.ndarray,
+        dq: np.ndarray,
+        p: np.ndarray,
+        split: np.ndarray | None = None,
     ) -> StepResult:
         """One control step at state (q, dq) with task parameters p: the plan of ``query``
         (its stacks, β, activations and row shapes: a :class:`PlanQuery` is enough, the
         rows' numbers are evaluated inside the step Function), solved by its step Function.
+        ``split``: the sub-tasks' rows of a case with singular splits (:meth:`split`).
 
         A failed evaluation is repeated once with the plan's cold copy
         (:meth:`~analyzer.controllers.hqp.controller.HQPController.retry_cold`), whose step
@@ -443,7 +575,7 @@ class StepRunner:
             from analyzer.controllers.hqp.controller import unsupported_result
 
             return unsupported_result(self.nq, compiled)
-        args = (q, dq, p, weights)
+        args = (q, dq, p, weights) if split is None else (q, dq, p, weights, split)
         result = self._solve(compiled, query.new, args)
         if result.found or not result.qp_count:
             return result

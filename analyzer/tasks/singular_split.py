@@ -29,11 +29,54 @@ as long as that component and the pivot order do not change; a change of pivot o
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(A, lower, upper) of one sub-task."""
+
+
+_WORKSPACE: dict[tuple[str, int, int], int] = {}  # LAPACK's optimal lwork per routine and shape
+
+
+def _lapack(name: str, a: np.ndarray, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+    """LAPACK routine ``name`` (double precision) on ``a``: with the workspace size the
+    routine asks for (queried once per shape, ``lwork = -1``), as ``scipy.linalg.qr``
+    calls it, so the results are the same bits; raises on a negative ``info``."""
+    routine = getattr(scipy.linalg.lapack, f"d{name}")
+    key = (name, *a.shape)
+    if key not in _WORKSPACE:
+        work = routine(a, *args, lwork=-1)[-2]
+        _WORKSPACE[key] = int(np.asarray(work).ravel()[0].real)
+    *out, info = routine(a, *args, lwork=_WORKSPACE[key], **kwargs)
+    if info < 0:
+        raise ValueError(f"LAPACK d{name}: illegal value in argument {-info}")
+    return tuple(out)
+
+
+def pivoted_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Q (m, m) and the column permutation of ``A P = Q R`` (Householder with column
+    pivoting, LAPACK dgeqp3 and dorgqr): ``scipy.linalg.qr(A, pivoting=True)``'s Q and P,
+    the same bits, without its per-call checks and workspace queries (≈ 70 µs of a
+    6 x 7 split otherwise).
+
+    Raises:
+        ValueError: A holds NaN or inf (as scipy).
+    """
+    a = np.asarray_chkfinite(np.asarray(A, dtype=float))
+    m, n = a.shape
+    qr, perm, tau, _ = _lapack("geqp3", a)
+    if m < n:
+        head = qr[:, :m]
+    else:  # Q is m x m: the reflectors in the first n columns of a square array
+        head = np.empty((m, m))
+        head[:, :n] = qr
+    (Q, _) = _lapack("orgqr", head, tau, overwrite_a=1)
+    return Q, perm - 1  # 1-based pivots
 
 
 def sign_consistent_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,7 +85,7 @@ def sign_consistent_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         Q and the column permutation ``perm`` (``A[:, perm] = Q R``).
     """
-    Q, _, perm = scipy.linalg.qr(np.asarray(A, dtype=float), pivoting=True)
+    Q, perm = pivoted_qr(A)
     lead = np.argmax(np.abs(Q), axis=0)
     signs = np.where(Q[lead, np.arange(Q.shape[1])] < 0.0, -1.0, 1.0)
     return Q * signs, perm
@@ -51,16 +94,28 @@ def sign_consistent_qr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _project_bounds(
     Qk: np.ndarray, lower: np.ndarray, upper: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Interval hull of ``Qkᵀ y`` for y in [lower, upper] (infinite bounds allowed)."""
+    """Interval hull of ``Qkᵀ y`` for y in [lower, upper] (infinite bounds allowed), each
+    column of ``Qk`` on its own."""
     pos, neg = Qk > 0.0, Qk < 0.0
+    # the four parts Q⁺ᵀ lower, Q⁻ᵀ upper, Q⁺ᵀ upper, Q⁻ᵀ lower at once; both factors are
+    # zeroed outside the mask so that 0·inf is never formed
+    masks = np.stack((pos, neg, pos, neg))
+    bounds = np.stack((lower, upper, upper, lower))[:, :, None]
+    parts = (np.where(masks, Qk, 0.0) * np.where(masks, bounds, 0.0)).sum(axis=1)
+    return parts[0] + parts[1], parts[2] + parts[3]
 
-    def part(mask: np.ndarray, bound: np.ndarray) -> np.ndarray:
-        # zero both factors outside the mask so that 0·inf is never formed
-        return (np.where(mask, Qk, 0.0) * np.where(mask, bound[:, None], 0.0)).sum(axis=0)
 
-    lo = part(pos, lower) + part(neg, upper)
-    up = part(pos, upper) + part(neg, lower)
-    return lo, up
+def split_sizes(m: int, rank: int | None = None) -> tuple[int, int]:
+    """Rows of the non-singular and singular sub-tasks of an m-row task: (r, m - r), with
+    r = ``rank`` (default m - 1).
+
+    Raises:
+        ValueError: rank out of 0..m.
+    """
+    r = m - 1 if rank is None else rank
+    if not 0 <= r <= m:
+        raise ValueError(f"rank must be in 0..{m}, got {r}")
+    return r, m - r
 
 
 def split_singular(
@@ -84,18 +139,19 @@ def split_singular(
     m = A.shape[0]
     if lower.shape != (m,) or upper.shape != (m,):
         raise ValueError(f"lower and upper must have shape ({m},) like the rows of A")
-    r = m - 1 if rank is None else rank
-    if not 0 <= r <= m:
-        raise ValueError(f"rank must be in 0..{m}, got {r}")
+    r, _ = split_sizes(m, rank)
     Q, _ = sign_consistent_qr(A)
+    lo, up = _project_bounds(Q, lower, upper)  # column by column: both parts at once
     out = []
-    for Qk in (Q[:, :r], Q[:, r:]):
-        lo, up = _project_bounds(Qk, lower, upper)
-        out.append((Qk.T @ A, lo, up))
+    for part in (slice(0, r), slice(r, m)):
+        out.append((Q[:, part].T @ A, lo[part], up[part]))
     return out[0], out[1]
 
 
 def manipulability(A: np.ndarray) -> float:
-    """Manipulability index ``sqrt(det(A Aᵀ))`` (Kim 2019 Sec. IV-B), 0 when rank deficient."""
+    """Manipulability index ``sqrt(det(A Aᵀ))`` (Kim 2019 Sec. IV-B), 0 when rank
+    deficient, NaN when A holds NaN or inf."""
     A = np.asarray(A, dtype=float)
+    if not np.isfinite(A).all():
+        return math.nan
     return float(np.sqrt(max(np.linalg.det(A @ A.T), 0.0)))
