@@ -461,12 +461,13 @@ class RunLogger:
         self.log_time_s += time.perf_counter() - t0
         return not bad
 
-    def _write_tf(self, ns: int, q: np.ndarray) -> list[str]:
-        """Log /tf at ``ns`` when due; the sanitised paths."""
+    def _write_tf(self, ns: int, q: np.ndarray, encoder: Any = encode) -> list[str]:
+        """Log /tf at ``ns`` when due, encoded by ``encoder(msg, path) -> (bytes, the
+        sanitised paths)``; the sanitised paths."""
         if not self._tf_due(ns):
             return []
         poses = self._link_poses(q)
-        data, bad = encode(foxglove.frame_transforms_msg(ns, poses, self._links), "tf")
+        data, bad = encoder(foxglove.frame_transforms_msg(ns, poses, self._links), "tf")
         self._log("tf", data, ns)
         return bad
 
@@ -479,7 +480,12 @@ class RunLogger:
         t0 = time.perf_counter()
         self._check_open()
         dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
+
+        def encoder(msg: Mapping[str, Any], path: str) -> tuple[bytes, list[str]]:
+            return dumps(msg, option=opt), []  # the record flagged non-finite steps
+
         level, channels = record.level, self._channels
+        tasks = record.task_message_batches(start, stop)
         with self._io(f"the messages of steps {start} to {stop - 1}"):  # once per batch
             for k in range(start, stop):
                 ns = int(record.ns[k])
@@ -490,7 +496,7 @@ class RunLogger:
                     record.dq[k],
                     record.command[k],
                     level,
-                    record.task_messages(k),
+                    next(tasks),
                     record.stack_lists[k],
                     float(record.step_time_s[k]),
                     int(record.qp_count[k]),
@@ -500,7 +506,7 @@ class RunLogger:
                     int(record.qp_retries[k]),
                 ):
                     channels[key].log(dumps(msg, option=opt), log_time=ns)
-                self._write_tf(ns, record.q[k])
+                self._write_tf(ns, record.q[k], encoder)
         self.steps += stop - start
         self.log_time_s += time.perf_counter() - t0
 

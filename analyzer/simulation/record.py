@@ -13,7 +13,7 @@ per step), plus two references per step (status text, stack).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -155,27 +155,32 @@ class RunRecord:
 
     def task_messages(self, k: int) -> list[dict[str, Any]]:
         """The ``/analyzer/tasks`` entries of step k, in log order."""
-        levels, act = self.levels[k].tolist(), self.activations[k].tolist()
-        norms, res, trunc = (
-            self.error_norms[k].tolist(),
-            self.residuals[k].tolist(),
-            self.truncated[k].tolist(),
-        )
-        value, target, error = self.values[k], self.targets[k], self.errors[k]
-        return [
-            {
-                "name": name,
-                "level": levels[i],
-                "activation": act[i],
-                "value": value[d],
-                "target": target[d],
-                "error": error[d],
-                "error_norm": norms[i],
-                "residual": res[i],
-                "truncated_residual": trunc[i],
-            }
-            for i, (name, d) in enumerate(zip(self.names, self.dims, strict=True))
-        ]
+        return next(self.task_message_batches(k, k + 1))
+
+    def task_message_batches(self, start: int, stop: int) -> Iterator[list[dict[str, Any]]]:
+        """:meth:`task_messages` of the steps ``start .. stop - 1``, one list per step
+        (the scalar columns converted to Python numbers once for all the steps)."""
+        columns = (self.levels, self.activations, self.error_norms, self.residuals)
+        levels, act, norms, res = (c[start:stop].tolist() for c in columns)
+        trunc = self.truncated[start:stop].tolist()
+        named = list(enumerate(zip(self.names, self.dims, strict=True)))
+        for j, k in enumerate(range(start, stop)):
+            value, target, error = self.values[k], self.targets[k], self.errors[k]
+            lv, ac, nm, rs, tr = levels[j], act[j], norms[j], res[j], trunc[j]
+            yield [
+                {
+                    "name": name,
+                    "level": lv[i],
+                    "activation": ac[i],
+                    "value": value[d],
+                    "target": target[d],
+                    "error": error[d],
+                    "error_norm": nm[i],
+                    "residual": rs[i],
+                    "truncated_residual": tr[i],
+                }
+                for i, (name, d) in named
+            ]
 
     def run_data(
         self,
