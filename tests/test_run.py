@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from analyzer.case import parse_case
 from analyzer.controllers import CONTROLLERS, StepResult
 from analyzer.errors import CaseError
+from analyzer.log import read_run
 from analyzer.simulation import prepare, run_case, simulate_logged
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -346,3 +347,63 @@ def test_an_error_in_the_compiled_step_is_a_failed_step_not_a_crash(tmp_path, mo
     solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
     assert len(solver) == case.steps + 1 and res.failed_steps == 1
     assert [m["status"] for m in solver if not m["found"]] == ["plan lookup broke"]
+
+
+@pytest.mark.parametrize("on_failure", ["hold", "stop"])
+def test_failed_steps_of_a_split_case_are_flagged_not_crashes(tmp_path, on_failure):
+    """A case with a singular split whose QPs fail (qrqp allowed no iteration): on the
+    compiled step every step fails naming its QP and the run goes on (``hold``) or stops
+    after the first one (``stop``); the sub-tasks' residuals come from the held command."""
+    case = short_case(
+        "singularity_hqp",
+        duration=0.01,
+        on_failure=on_failure,
+        controller_options={"solver": "qrqp", "solver_options": {"max_iter": 0}},
+    )
+    setup = prepare(case)
+    assert setup.split
+    res = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
+    solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
+    assert len(solver) == (case.steps + 1 if on_failure == "hold" else 1)
+    assert res.failed_steps == len(solver) and not any(m["found"] for m in solver)
+    assert all(m["status"].startswith("qrqp: ") and "level" in m["status"] for m in solver)
+    run = read_run(res.mcap)
+    for sub in ("ee.ns", "ee.s"):
+        assert np.isfinite(run.tasks[sub].residual).all()
+        assert np.isnan(run.tasks[sub].truncated_residual).all()  # no level solved
+
+
+def test_a_one_row_split_task_logs_the_residuals_of_its_commands(tmp_path):
+    """A split task of one row has an empty non-singular part: the compiled step's
+    residuals (read as one dense buffer) still equal the numpy path's for every task."""
+    raw = tomllib.loads((ROOT / "cases" / "singularity_hqp.toml").read_text())
+    raw.update(duration=0.2, dt=0.0005)
+    raw["tasks"] = [
+        {"name": "posture", "type": "posture", "target": "initial", "kp": 25.0, "kd": 10.0},
+        {
+            "name": "ex",
+            "type": "frame_position",
+            "frame": "ee",
+            "axes": "x",
+            "target": {"type": "relative", "offset": [0.1], "start": 0.0, "duration": 0.2},
+            "kp": 100.0,
+            "kd": 20.0,
+            "singular": {"w_min": 1e-4, "w_max": 2e-4},
+        },
+    ]
+    raw["schedule"] = [
+        {"t": 0.0, "stack": [["ex"], ["posture"]]},
+        {"t": 0.1, "duration": 0.05, "stack": [["ex", "posture"]]},
+    ]
+    case = parse_case(raw, ROOT / "cases" / "singularity_hqp.toml")
+    runs = {}
+    for mode in ("step", "fused"):
+        setup = prepare(case.with_controller_options(mode=mode))
+        runs[mode] = read_run(simulate_logged(setup, tmp_path / f"{mode}.mcap").mcap)
+    step, fused = runs["step"], runs["fused"]
+    np.testing.assert_array_equal(step.command, fused.command)
+    assert step.tasks["ex.ns"].value.shape[0] == step.steps
+    for name, task in fused.tasks.items():
+        for field in ("residual", "truncated_residual"):
+            got, expected = getattr(step.tasks[name], field), getattr(task, field)
+            np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12, err_msg=name)

@@ -59,10 +59,12 @@ from analyzer.simulation.setup import (
     Setup,
     expand_stack,
     state_activations,
+    sub_tasks,
     task_rows,
 )
 from analyzer.stack import Stack, level_of, schedule_weight
 from analyzer.tasks import task_notes
+from analyzer.tasks.singular_split import manipulability
 
 LOG_BATCH = 512
 """Steps recorded between two writes of the MCAP (a killed run loses at most these)."""
@@ -288,7 +290,7 @@ def _fmt(stack: Stack) -> str:
 
 
 def _non_finite_task(
-    rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray, A, lo, up, split: bool
+    rows: Mapping[str, Any], q: np.ndarray, dq: np.ndarray, A, lo, up, split: Mapping[str, Any]
 ) -> str:
     """Why the step's inputs are unusable (NaN state, NaN/inf Jacobian, NaN bound), or ''.
 
@@ -301,7 +303,7 @@ def _non_finite_task(
     finite = np.isfinite(A).all() and not np.isnan(lo).any() and not np.isnan(up).any()
     if finite and not split:
         return ""
-    subs = {f"{n}.{part}" for n in rows for part in ("ns", "s")}  # of split tasks
+    subs = {sub for n in split for sub in sub_tasks(n)}  # named after the tasks of the case
     for name in [*(n for n in rows if n not in subs), *(n for n in rows if n in subs)]:
         r = rows[name]
         if not np.all(np.isfinite(r.A)) or np.isnan(r.lower).any() or np.isnan(r.upper).any():
@@ -322,7 +324,7 @@ def logged_tasks(setup: Setup) -> list[tuple[str, int]]:
     for lay in setup.layouts:
         out.append((lay.name, lay.dims.stop - lay.dims.start))
         if lay.name in setup.split:
-            out += [(f"{lay.name}.ns", 1), (f"{lay.name}.s", 1)]
+            out += [(sub, 1) for sub in sub_tasks(lay.name)]
     return out
 
 
@@ -355,7 +357,7 @@ class _TaskBook:
         contiguous = np.array_equal(value_cols, np.arange(value_cols.size))
         self.value_cols = slice(0, value_cols.size) if contiguous else value_cols
         self.split = [
-            (i, lay.name, index[f"{lay.name}.ns"], index[f"{lay.name}.s"])
+            (i, lay.name, *(index[sub] for sub in sub_tasks(lay.name)))
             for i, lay in enumerate(self.layouts)
             if lay.name in setup.split
         ]
@@ -446,21 +448,23 @@ class _TaskBook:
         rec.activations[k, cols] = self.activations(state.old, state.new, state.beta, activation)
         for j, (i, name, c_ns, c_s) in enumerate(self.split):
             trunc[i] = np.nan  # the controller sees only the sub-tasks
-            if rows is None:  # the compiled step: its residuals hold the sub-tasks' rows
-                w, sub_residuals = splits[name].manipulability, per_column[n_tasks + 2 * j :]
+            if rows is None:  # the compiled step ran: the split of its input
+                w, split = splits[name].manipulability, splits[name]
+                sub_rows = {split.ns.name: split.ns, split.s.name: split.s}
             else:
-                from analyzer.tasks.singular_split import manipulability
-
-                w, sub_residuals = manipulability(rows[name].A), None
-            for row, (sub, col) in enumerate(((f"{name}.ns", c_ns), (f"{name}.s", c_s))):
+                w, sub_rows = manipulability(rows[name].A), rows
+            # the compiled step's residuals hold the sub-tasks' rows (not a failed step's)
+            compiled = res.task_residuals is not None
+            for row, (sub, col) in enumerate(zip(sub_tasks(name), (c_ns, c_s), strict=True)):
                 level, in_new, in_old = self._sub_task(*stacks, sub)
-                if sub_residuals is not None:
-                    solved = in_new and 0 <= level < sub_residuals.shape[1] - 1
-                    residual = sub_residuals[row, 0]
-                    truncated = sub_residuals[row, level + 1] if solved else np.nan
+                if compiled:
+                    at = n_tasks + 2 * j + row
+                    solved = in_new and 0 <= level < per_column.shape[1] - 1
+                    residual = per_column[at, 0]
+                    truncated = per_column[at, level + 1] if solved else np.nan
                 else:
                     residual, truncated = self._sub_residuals(
-                        name, rows[sub], level, in_new, u, res
+                        name, sub_rows[sub], level, in_new, u, res
                     )
                 h = applied_activation(
                     in_old, in_new, state.beta, activation.get(sub, 1.0), transition
@@ -649,7 +653,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                         mass_matrix=None if M is None else M.copy(),
                         bias=None if h is None else h.copy(),
                     )
-                    bad = _non_finite_task(rows, q, dq, A, lo, up, bool(setup.split))
+                    bad = _non_finite_task(rows, q, dq, A, lo, up, setup.split)
                     built = plans_built(runner or ctrl)
                     t0 = time.perf_counter_ns()
                     if bad:  # never hand NaN to a solver: the step fails, the fallback applies

@@ -256,13 +256,18 @@ def build_link_poses(case: Case, model: Any, codegen: bool):
     return link_poses
 
 
+def sub_tasks(name: str) -> tuple[str, str]:
+    """The sub-tasks of a task ``name`` split by its singular directions: ``name.ns`` (the
+    non-singular directions) and ``name.s`` (the singular one)."""
+    return f"{name}.ns", f"{name}.s"
+
+
 def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
     """Replace each split task ``n`` by its sub-tasks ``n.ns`` and ``n.s`` in the same level."""
     if not split:
         return stack
     return tuple(
-        tuple(x for n in level for x in ((f"{n}.ns", f"{n}.s") if n in split else (n,)))
-        for level in stack
+        tuple(x for n in level for x in (sub_tasks(n) if n in split else (n,))) for level in stack
     )
 
 
@@ -341,9 +346,10 @@ def split_task(setup: Setup, rows: TaskRows) -> SplitTask:
     else:
         (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(rows.A, rows.lower, rows.upper)
     w = manipulability(rows.A)
+    ns, s = sub_tasks(rows.name)
     return SplitTask(
-        TaskRows(f"{rows.name}.ns", a_ns, l_ns, u_ns, rows.equality),
-        TaskRows(f"{rows.name}.s", a_s, l_s, u_s, rows.equality),
+        TaskRows(ns, a_ns, l_ns, u_ns, rows.equality),
+        TaskRows(s, a_s, l_s, u_s, rows.equality),
         w,
         float(manipulability_activation(w, spec.w_min, spec.w_max)),
     )

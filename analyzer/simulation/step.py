@@ -64,6 +64,7 @@ from analyzer.simulation.setup import (
     expand_stack,
     scaled_rows,
     split_task,
+    sub_tasks,
     task_parameters,
     task_rows,
 )
@@ -218,8 +219,8 @@ class SplitInput:
         for lay in setup.layouts:
             if lay.name in setup.split:
                 sizes = split_sizes(lay.rows.stop - lay.rows.start)
-                for suffix, rows in zip(("ns", "s"), sizes, strict=True):
-                    subs.append((f"{lay.name}.{suffix}", lay.name, rows, offset))
+                for sub, rows in zip(sub_tasks(lay.name), sizes, strict=True):
+                    subs.append((sub, lay.name, rows, offset))
                     offset += rows * (nq + 2)
         return cls(tuple(subs), offset, nq)
 
@@ -361,8 +362,8 @@ class StepFunction:
                 scales = [setup.row_specs[task][1] for _, task, _, _ in layout.subs]
                 sub_rows = [layout.rows(x_split, sub) for sub, *_ in layout.subs]
                 residual = ca.vertcat(residual, box_residuals(sub_rows, scales, commands))
-            outputs.append(residual)
-            names.append("residuals")
+            outputs.append(ca.densify(residual))  # read as a dense buffer (an empty
+            names.append("residuals")  # sub-task, of a one-row split task, is all zeros)
         self.function = ca.Function(name, inputs, outputs, input_names, names)
 
 
