@@ -407,3 +407,24 @@ def test_a_one_row_split_task_logs_the_residuals_of_its_commands(tmp_path):
         for field in ("residual", "truncated_residual"):
             got, expected = getattr(step.tasks[name], field), getattr(task, field)
             np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12, err_msg=name)
+
+
+def test_a_run_without_splits_or_figures_imports_neither_scipy_nor_matplotlib(tmp_path):
+    """Start-up is part of every run's cost: scipy (the singular split's QR, ≈ 0.25 s and
+    15 MiB) and matplotlib (figures) are imported only by the runs that use them."""
+    import subprocess
+    import sys
+
+    raw = (ROOT / "cases" / "joint_limit_hqp.toml").read_text()
+    raw = raw.replace('robot = "robots/', f'robot = "{ROOT}/robots/')
+    path = tmp_path / "short.toml"
+    path.write_text(raw.replace("\nduration = ", "\nduration = 0.05\n# was: ", 1))
+    assert tomllib.loads(path.read_text())["duration"] == 0.05
+    code = (
+        "import sys; from analyzer.cli import main; "
+        f"main(['run', {str(path)!r}, '--quiet', '--no-figures', '--out', {str(tmp_path)!r}]); "
+        "print(sorted(m for m in ('scipy', 'matplotlib') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "[]"

@@ -33,8 +33,6 @@ import math
 from typing import Any
 
 import numpy as np
-import scipy.linalg
-import scipy.linalg.lapack
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(A, lower, upper) of one sub-task."""
@@ -47,6 +45,8 @@ def _lapack(name: str, a: np.ndarray, *args: Any, **kwargs: Any) -> tuple[Any, .
     """LAPACK routine ``name`` (double precision) on ``a``: with the workspace size the
     routine asks for (queried once per shape, ``lwork = -1``), as ``scipy.linalg.qr``
     calls it, so the results are the same bits; raises on a negative ``info``."""
+    import scipy.linalg.lapack  # here: ≈ 0.25 s and 15 MiB, for the cases that split only
+
     routine = getattr(scipy.linalg.lapack, f"d{name}")
     key = (name, *a.shape)
     if key not in _WORKSPACE:
