@@ -630,7 +630,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     split = None
                     if setup.split:  # the sub-tasks' rows (numpy QR), an input of the step
                         split, splits = runner.split(A, lo, up)
-                        activation.update((s.s.name, s.activation) for s in splits.values())
+                        activation.update((sp.s.name, sp.activation) for sp in splits.values())
                     query = PlanQuery(*stacks, state.beta, activation, shapes)
                     built = plans_built(runner)
                     t0 = time.perf_counter_ns()
