@@ -295,3 +295,20 @@ def test_long_curves_draw_the_same_picture_through_their_envelope(tmp_path):
         images.append(imread(save_figure(fig, tmp_path / f"{name}.png")))
     diff = np.abs(images[0] - images[1]).max(axis=-1)
     assert diff.mean() < 2e-3 and (diff > 0.25).mean() < 2e-3
+
+
+def test_an_outside_legend_of_many_curves_stays_in_the_figure(tmp_path):
+    from analyzer.report.figures import _figure, _legend, envelope, save_figure
+
+    for n in (9, 45):
+        fig, ax = _figure("many")
+        t = np.linspace(0.0, 1.0, 50)
+        for i in range(n):
+            ax.plot(t, i * t, label=f"task_{i}")
+        _legend(ax, n, outside=True)
+        save_figure(fig, tmp_path / f"{n}.png")
+        box = ax.get_legend().get_window_extent()
+        assert box.y0 >= 0.0 and box.x1 <= fig.bbox.width  # every entry is drawn
+        assert box.x0 > ax.get_window_extent().x1  # beside the curves, not over them
+    with pytest.raises(ValueError, match="max_points"):
+        envelope(t, t, 3)

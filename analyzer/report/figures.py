@@ -61,15 +61,25 @@ def envelope(
     are drawn where they are. Curves of at most ``max_points`` samples are returned as
     they are.
 
+    The bins count samples, so the picture is the full curve's when the samples are
+    evenly spaced in x (a run's time). Dashed lines may start their dashes at other
+    places (a shorter drawn path), solid ones draw the same pixels.
+
     Args:
-        x, y: (n,) abscissae (increasing) and values.
-        max_points: the most samples drawn per curve (>= 4).
+        x, y: (n,) abscissae (increasing, evenly spaced) and values.
+        max_points: samples kept per curve, about: 4 per bin of ``max_points // 4`` bins
+            (5 on log axes), plus the whole bins holding NaN/inf (>= 4).
         log_y: the curve is drawn on a log axis, where the lowest *positive* sample of a
             bin is its lowest drawn point: it is kept too.
+
+    Raises:
+        ValueError: ``max_points`` < 4.
 
     Returns:
         (x, y) at the kept samples, in their order.
     """
+    if max_points < 4:
+        raise ValueError(f"max_points: expected at least 4 (one bin), got {max_points}")
     x, y = np.asarray(x), np.asarray(y, dtype=float)
     n = y.size
     if n <= max_points:
@@ -163,7 +173,13 @@ def _legend(ax: Axes, n: int, *, outside: bool = False) -> None:
     if not n:
         return
     if outside:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize="small")
+        ax.legend(
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+            fontsize="small",
+            ncol=1 + (n - 1) // 20,  # at most 20 entries a column: they fit the height
+        )
     else:
         ax.legend(loc="best", fontsize="small", ncol=1 + n // 8)
 
