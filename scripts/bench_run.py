@@ -8,7 +8,10 @@ Rows (all measured in this one run, side by side):
 * **bare cascade**: a 3-level qpOASES cascade (tasks of 3, 2 and 2 rows on 7 variables,
   each level min |J_k x - b_k|^2 + 1e-6 |x|^2 s.t. the higher levels' values kept and
   -1 <= x <= 1; 3 QPs in ONE CasADi Function) called through the buffer API with a new b
-  every call: the median per call is the unit of the ratios;
+  every call: the median per call is the unit of the ratios. It is measured again just
+  before each run row (shown in the row: on this shared machine one measurement can be
+  2x another minutes apart), and the ratios use the median of those measurements, so
+  that neither one slow measurement nor the machine's drift over the bench sets them;
 * **whole-process runs**: ``analyzer run CASE --quiet --no-figures`` as a subprocess
   (start-up, compile-cache hits, log and metrics included), wall time per step and its
   ratio to the bare cascade, the mean controller call of the run's ``metrics.json`` and
@@ -202,31 +205,40 @@ def main() -> int:
                     str(tmp / "warm"),
                 ]
             )
-        cascade = bare_cascade_us(3000 if args.quick else 10000)
-        lines += [
-            f"Bare 3-level qpOASES cascade (3 QPs, 7 variables, buffer API): **{cascade:.1f} µs** "
-            "median per call.",
-            "",
-            "| case | steps | wall s | µs/step | controller call µs (mean) | rest µs | "
-            "ratio to bare cascade | peak RSS MiB |",
-            "|---|---|---|---|---|---|---|---|",
-        ]
+        calls = 2000 if args.quick else 5000
+        rows, units = [], []
         ratios = {}
         kim = KIM_CASES[:2] if args.quick else KIM_CASES
         planar = PLANAR_CASES[:1] if args.quick else PLANAR_CASES
         for name, steps in (
             [(n, None) for n in kim] + [(n, 20000) for n in kim] + [(n, None) for n in planar]
         ):
+            units.append(bare_cascade_us(calls))  # measured just before the row's run
             r = run_case(case_copy(name, steps, tmp), tmp / "runs")
+            label = name if steps is None else f"{name} ({steps} steps)"
+            rows.append((name, steps, label, r, units[-1]))
+            print(f"{label}: {r['us_per_step']:.0f} µs/step", file=sys.stderr, flush=True)
+        cascade = float(np.median(units))  # the unit of every ratio
+        table = []
+        for name, steps, label, r, unit in rows:
             ratio = r["us_per_step"] / cascade
             ratios[(name, steps)] = ratio
-            label = name if steps is None else f"{name} ({steps} steps)"
             rest = r["us_per_step"] - r["controller_us"]
-            lines.append(
+            table.append(
                 f"| {label} | {r['steps']} | {r['wall_s']:.1f} | {r['us_per_step']:.0f} | "
-                f"{r['controller_us']:.0f} | {rest:.0f} | {ratio:.2f} | {r['rss_mib']:.0f} |"
+                f"{r['controller_us']:.0f} | {rest:.0f} | {unit:.1f} | {ratio:.2f} | "
+                f"{r['rss_mib']:.0f} |"
             )
-            print(lines[-1], file=sys.stderr, flush=True)
+        lines += [
+            "Bare 3-level qpOASES cascade (3 QPs, 7 variables, buffer API), measured before "
+            f"each row (column 7): **{cascade:.1f} µs** per call, the median over the rows "
+            f"({min(units):.1f}–{max(units):.1f} µs), the unit of the ratios.",
+            "",
+            "| case | steps | wall s | µs/step | controller call µs (mean) | rest µs | "
+            "bare cascade µs (before the row) | ratio to bare cascade | peak RSS MiB |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *table,
+        ]
         rss = {}
         for steps in (20000, 60000):
             rss[steps] = run_case(case_copy("swap_three_tasks_hqp", steps, tmp), tmp / "m")
