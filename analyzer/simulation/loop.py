@@ -328,6 +328,13 @@ def logged_tasks(setup: Setup) -> list[tuple[str, int]]:
     return out
 
 
+def membership(old: Stack, new: Stack, name: str) -> tuple[int, bool, bool]:
+    """Task ``name``'s level in a step (in ``new`` first, else in ``old``, else -1), and
+    whether it is in ``new`` and in ``old``."""
+    ln, lo = level_of(new), level_of(old)
+    return ln.get(name, lo.get(name, -1)), name in ln, name in lo
+
+
 class _TaskBook:
     """Stores the task columns of one step into the record (residuals for all rows at once).
 
@@ -376,11 +383,11 @@ class _TaskBook:
         new stack and whether it is in the old one (cached per pair of stacks)."""
         key = (old, new)
         if key not in self._levels:
-            ln, lo = level_of(new), level_of(old)
+            rows = [membership(old, new, n) for n in self.names]
             self._levels[key] = (
-                np.array([ln.get(n, lo.get(n, -1)) for n in self.names], dtype=int),
-                np.array([n in ln for n in self.names], dtype=bool),
-                np.array([n in lo for n in self.names], dtype=bool),
+                np.array([r[0] for r in rows], dtype=int),
+                np.array([r[1] for r in rows], dtype=bool),
+                np.array([r[2] for r in rows], dtype=bool),
             )
         return self._levels[key]
 
@@ -446,15 +453,15 @@ class _TaskBook:
         if usable.size:
             trunc[usable] = per_column[usable, at + 1]
         rec.activations[k, cols] = self.activations(state.old, state.new, state.beta, activation)
+        # the compiled step's residuals hold the sub-tasks' rows (not a failed step's)
+        compiled = res.task_residuals is not None
         for j, (i, name, c_ns, c_s) in enumerate(self.split):
             trunc[i] = np.nan  # the controller sees only the sub-tasks
             if rows is None:  # the compiled step ran: the split of its input
-                w, split = splits[name].manipulability, splits[name]
-                sub_rows = {split.ns.name: split.ns, split.s.name: split.s}
+                sp = splits[name]
+                w, sub_rows = sp.manipulability, {sp.ns.name: sp.ns, sp.s.name: sp.s}
             else:
                 w, sub_rows = manipulability(rows[name].A), rows
-            # the compiled step's residuals hold the sub-tasks' rows (not a failed step's)
-            compiled = res.task_residuals is not None
             for row, (sub, col) in enumerate(zip(sub_tasks(name), (c_ns, c_s), strict=True)):
                 level, in_new, in_old = self._sub_task(*stacks, sub)
                 if compiled:
@@ -502,8 +509,7 @@ class _TaskBook:
         in the new and in the old stack (cached per pair of stacks)."""
         key = (old, new, sub)
         if key not in self._subs:
-            ln, lo = level_of(new), level_of(old)
-            self._subs[key] = (ln.get(sub, lo.get(sub, -1)), sub in ln, sub in lo)
+            self._subs[key] = membership(old, new, sub)
         return self._subs[key]
 
 
@@ -553,6 +559,13 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
         if log is not None and upto > written:
             log.write_steps(record, written, upto)
         written = upto
+
+    def guarded(call: Any, *args: Any) -> StepResult:
+        """The controller's step, or a failed step carrying the error's text."""
+        try:
+            return call(*args)
+        except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
+            return StepResult(np.full(nq, np.nan), found=False, status=str(exc))
 
     def conclude(k: int, t: float, res: StepResult, ok: bool, step_time: float, built: int) -> bool:
         """Flag and count step k (stored already), log its retries and failure; True when
@@ -634,10 +647,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     query = PlanQuery(*stacks, state.beta, activation, shapes)
                     built = plans_built(runner)
                     t0 = time.perf_counter_ns()
-                    try:  # the rows are evaluated inside its Function
-                        res = runner.solve(query, q, dq, p, split)
-                    except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
-                        res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
+                    # the rows are evaluated inside its Function
+                    res = guarded(runner.solve, query, q, dq, p, split)
                     step_time = (time.perf_counter_ns() - t0) * 1e-9
                 if res is None:  # rows in numpy: other controllers, unusable rows
                     rows, activation = task_rows(setup, A, lo, up, sig)
@@ -658,11 +669,10 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     t0 = time.perf_counter_ns()
                     if bad:  # never hand NaN to a solver: the step fails, the fallback applies
                         res = StepResult(command=np.full(nq, np.nan), found=False, status=bad)
+                    elif runner is None:
+                        res = guarded(ctrl.step, inp)
                     else:
-                        try:
-                            res = ctrl.step(inp) if runner is None else runner(inp, p)
-                        except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
-                            res = StepResult(np.full(nq, np.nan), found=False, status=str(exc))
+                        res = guarded(runner, inp, p)
                     step_time = (time.perf_counter_ns() - t0) * 1e-9
                 u = np.asarray(res.command, dtype=float)
                 ok = bool(res.found) and u.shape == (nq,) and bool(np.isfinite(u).all())

@@ -343,9 +343,10 @@ def split_task(setup: Setup, rows: TaskRows) -> SplitTask:
             for k in split_sizes(m)
         ]
         (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = nan
+        w = math.nan
     else:
         (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(rows.A, rows.lower, rows.upper)
-    w = manipulability(rows.A)
+        w = manipulability(rows.A)
     ns, s = sub_tasks(rows.name)
     return SplitTask(
         TaskRows(ns, a_ns, l_ns, u_ns, rows.equality),

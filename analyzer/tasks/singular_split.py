@@ -38,21 +38,22 @@ Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(A, lower, upper) of one sub-task."""
 
 
-_WORKSPACE: dict[tuple[str, int, int], int] = {}  # LAPACK's optimal lwork per routine and shape
+_ROUTINES: dict[tuple[str, int, int], tuple[Any, int]] = {}  # routine, optimal lwork per shape
 
 
 def _lapack(name: str, a: np.ndarray, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
     """LAPACK routine ``name`` (double precision) on ``a``: with the workspace size the
     routine asks for (queried once per shape, ``lwork = -1``), as ``scipy.linalg.qr``
     calls it, so the results are the same bits; raises on a negative ``info``."""
-    import scipy.linalg.lapack  # here: ≈ 0.25 s and 15 MiB, for the cases that split only
-
-    routine = getattr(scipy.linalg.lapack, f"d{name}")
     key = (name, *a.shape)
-    if key not in _WORKSPACE:
+    if key not in _ROUTINES:
+        import scipy.linalg.lapack  # here: ≈ 0.25 s and 15 MiB, for the cases that split only
+
+        routine = getattr(scipy.linalg.lapack, f"d{name}")
         work = routine(a, *args, lwork=-1)[-2]
-        _WORKSPACE[key] = int(np.asarray(work).ravel()[0].real)
-    *out, info = routine(a, *args, lwork=_WORKSPACE[key], **kwargs)
+        _ROUTINES[key] = (routine, int(np.asarray(work).ravel()[0].real))
+    routine, lwork = _ROUTINES[key]
+    *out, info = routine(a, *args, lwork=lwork, **kwargs)
     if info < 0:
         raise ValueError(f"LAPACK d{name}: illegal value in argument {-info}")
     return tuple(out)
