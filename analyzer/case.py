@@ -20,7 +20,12 @@ dt                     yes        control period in s (> 0, < duration)
 integrator             no         ``euler`` (velocity default) | ``semi_implicit_euler``
                                   (acceleration/torque default) | ``rk4``
 profile                no         default time profile of transitions (``cubic``)
-on_failure             no         ``hold`` (default: keep the last good command) | ``stop``
+on_failure             no         ``brake`` (default: a command that stops the joints) | ``hold``
+                                  (the last good command) | ``stop`` (analyzer.simulation.fallback)
+[envelope]             no         ``joint_margin`` (rad or m beyond the URDF range, default 0.2),
+                                  ``velocity_factor`` (x the URDF velocity limit, default 10): a
+                                  state outside it ends the run as diverged
+                                  (analyzer.simulation.envelope)
 [initial]              yes        ``q`` (nq numbers), ``dq`` (optional, zeros)
 [[tasks]]              yes        task tables, see :mod:`analyzer.tasks`
 [[schedule]]           yes        ``t``, ``stack`` (levels, highest first), ``duration``,
@@ -52,7 +57,12 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 CASES_DIR = REPO_ROOT / "cases"
 LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
-FAILURE_POLICIES = ("hold", "stop")
+FAILURE_POLICIES = ("brake", "hold", "stop")
+"""Values of ``on_failure``, the default first (:mod:`analyzer.simulation.fallback`)."""
+DEFAULT_JOINT_MARGIN = 0.2
+"""``envelope.joint_margin``: how far beyond its URDF range a joint may go, rad (or m)."""
+DEFAULT_VELOCITY_FACTOR = 10.0
+"""``envelope.velocity_factor``: how many times its URDF velocity limit a joint may move."""
 MAX_STEPS = 10**9
 """Most control steps a case may have (duration / dt): 5.8 days of simulated time at 2 kHz."""
 
@@ -68,6 +78,7 @@ _TOP_KEYS = {
     "integrator",
     "profile",
     "on_failure",
+    "envelope",
     "initial",
     "tasks",
     "schedule",
@@ -108,6 +119,8 @@ class Case:
     schedule: tuple[ScheduleEntry, ...]
     controller_options: Mapping[str, Any] = field(default_factory=dict)
     tf_rate_hz: float = 100.0
+    joint_margin: float = DEFAULT_JOINT_MARGIN
+    velocity_factor: float = DEFAULT_VELOCITY_FACTOR
     paper: Mapping[str, Any] = field(default_factory=dict)
     raw: Mapping[str, Any] = field(default_factory=dict)
 
@@ -295,6 +308,8 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     schedule = _parse_schedule(raw.get("schedule"), file, set(names), profile, duration, dt)
     log = _optional_table(top, "log")
     log.check_keys({"tf_rate_hz"})
+    envelope = _optional_table(top, "envelope")
+    envelope.check_keys({"joint_margin", "velocity_factor"})
     return Case(
         file=file,
         name=name,
@@ -306,13 +321,15 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
         duration=duration,
         dt=dt,
         integrator=top.string("integrator", INTEGRATORS, default=default_integrator),
-        on_failure=top.string("on_failure", FAILURE_POLICIES, default="hold"),
+        on_failure=top.string("on_failure", FAILURE_POLICIES, default=FAILURE_POLICIES[0]),
         initial_q=q0,
         initial_dq=None if dq0 is None else tuple(dq0),
         tasks=tuple(tasks),
         schedule=schedule,
         controller_options=dict(_optional_table(top, "controller_options").data),
         tf_rate_hz=log.number("tf_rate_hz", 100.0, positive=True),
+        joint_margin=envelope.number("joint_margin", DEFAULT_JOINT_MARGIN, positive=True),
+        velocity_factor=envelope.number("velocity_factor", DEFAULT_VELOCITY_FACTOR, positive=True),
         paper=dict(_optional_table(top, "paper").data),
         raw=dict(raw),
     )

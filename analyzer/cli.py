@@ -3,7 +3,9 @@
 Errors the user can fix (a bad case, a bad URDF) print one line ``analyzer: error: ...``
 and exit with status 2, without a traceback and without writing a partial result folder.
 ``analyzer reproduce`` exits with status 1 when a paper claim does not hold (after
-writing the report), so CI keeps the reproduction honest.
+writing the report), so CI keeps the reproduction honest. ``analyzer run`` exits with
+status 1 when a run diverged (one line names the reason; the log holds every step before
+it, :mod:`analyzer.simulation.envelope`).
 """
 
 from __future__ import annotations
@@ -225,17 +227,26 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
     for setup in setups:
         for note in task_notes(setup.tasks):
             print(f"{setup.case.name}: {note}", file=sys.stderr)
+    diverged = 0
     for setup in setups:
         folder = Path(args.out) / setup.case.name
         if (folder / "run.mcap").exists() or (folder / "metrics.json").exists():
             print(f"{setup.case.name}: replacing the previous run in {folder}", file=sys.stderr)
         res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
+        if res.diverged:  # one line, no metrics of a meaningless tail; exit 1 at the end
+            diverged += 1
+            print(
+                f"{setup.case.name}: DIVERGED after {res.steps} steps: {res.divergence}; "
+                f"{res.failed_steps} failed steps; log up to there -> {res.out_dir}",
+                file=sys.stderr,
+            )
+            continue
         print(
             f"{setup.case.name}: {res.steps} steps in {res.wall_time_s:.1f} s "
             f"({res.steps_per_s:.0f} steps/s), {res.failed_steps} failed -> {res.out_dir}"
         )
         print(format_metrics_summary(dict(res.metrics or {})))
-    return 0
+    return 1 if diverged else 0
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -260,10 +271,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         errors = [r for r in result.rows if r.get("status") != "ok"]
         print(
             f"{spec.name}: {result.ran} runs in {result.wall_time_s:.1f} s"
-            f" ({result.kept} kept), {len(errors)} errors -> {result.sweep_dir}"
+            f" ({result.kept} kept), {len(errors)} not ok -> {result.sweep_dir}"
         )
         for r in errors:
-            print(f"  {r['run']}: {r['error']}")
+            print(f"  {r['run']}: {r['status']}: {r['error']}")
     return result.exit_code
 
 

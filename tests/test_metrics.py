@@ -314,3 +314,16 @@ def test_first_calls_are_kept_out_of_the_timing_statistics():
     assert stats["max_s"] == pytest.approx(2e-4) and stats["median_s"] == pytest.approx(1e-4)
     assert stats["first_calls"] == 2 and stats["first_call_max_s"] == pytest.approx(0.015)
     assert timing_metrics(times, np.zeros(5, int))["max_s"] == pytest.approx(0.015)
+
+
+def test_violated_levels_count_fully_active_tasks_with_a_residual():
+    from analyzer.metrics.violation import TOLERANCE, violated_levels
+
+    levels = np.array([[0, 1, 1], [0, 1, 2], [0, -1, 1], [0, 1, 1]])
+    act = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [1.0, 1.0, 0.5], [0.5, 1.0, 1.0]])
+    res = np.array(
+        [[0.0, 1e-3, 2e-3], [1e-3, 0.0, 1e-3], [1.0, 1.0, 1.0], [1.0, 0.5 * TOLERANCE, 0.0]]
+    )
+    # step 0: level 1 twice -> 1; step 1: levels 0 and 2 -> 2; step 2: a task out of the
+    # stack and a partial one do not count -> 1 (level 0); step 3: partial / within tol -> 0
+    assert violated_levels(levels, act, res).tolist() == [1, 2, 1, 0]

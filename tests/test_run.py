@@ -132,6 +132,7 @@ def test_failed_steps_are_flagged_counted_and_held(failing, tmp_path):
         "planar_insertion_idv",
         duration=0.01,
         controller="failing",
+        on_failure="hold",
         controller_options={"fail_from": 5},
     )
     res = run_case(case, tmp_path, progress=False, figures=False)

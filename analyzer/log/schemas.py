@@ -423,11 +423,18 @@ def solver_schema() -> Schema:
                     "minimum": 0,
                     "description": "Cold retries after a failed (hot-started) solve",
                 },
+                "violated_levels": {
+                    "type": "integer",
+                    "minimum": 0,
+                    "description": "Levels whose fully active task misses its bounds at the "
+                    "command (solved, not failed: analyzer.metrics.violation)",
+                },
             },
         )
     )
-    # optional: logs written before they existed have neither
-    schema["required"] = [k for k in schema["required"] if k not in ("first_call", "qp_retries")]
+    # optional: logs written before they existed do not have them
+    optional = ("first_call", "qp_retries", "violated_levels")
+    schema["required"] = [k for k in schema["required"] if k not in optional]
     return schema
 
 

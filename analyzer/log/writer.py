@@ -486,6 +486,7 @@ class RunLogger:
 
         level, channels = record.level, self._channels
         tasks = record.task_message_batches(start, stop)
+        violated = record.violated_levels(start, stop).tolist()
         with self._io(f"the messages of steps {start} to {stop - 1}"):  # once per batch
             for k in range(start, stop):
                 ns = int(record.ns[k])
@@ -504,6 +505,7 @@ class RunLogger:
                     bool(record.found[k]),
                     bool(record.first_call[k]),
                     int(record.qp_retries[k]),
+                    violated[k - start],
                 ):
                     channels[key].log(dumps(msg, option=opt), log_time=ns)
                 self._write_tf(ns, record.q[k], encoder)
@@ -555,6 +557,7 @@ def step_messages(
     found: bool,
     first_call: bool = False,
     qp_retries: int = 0,
+    violated_levels: int = 0,
 ) -> tuple[tuple[str, dict[str, Any]], ...]:
     """The ``state``, ``tasks`` and ``solver`` messages of one step (schemas in
     :mod:`analyzer.log.schemas`); arrays may be numpy (encoded by orjson or :func:`encode`)."""
@@ -576,6 +579,7 @@ def step_messages(
                 "found": found,
                 "first_call": first_call,
                 "qp_retries": qp_retries,
+                "violated_levels": violated_levels,
             },
         ),
     )

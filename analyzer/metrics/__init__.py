@@ -20,6 +20,7 @@ from analyzer.metrics.failures import failed_steps, qp_retries
 from analyzer.metrics.priority import priority_violation, schedule_in_progress
 from analyzer.metrics.refinement import continuity_order, refinement_orders
 from analyzer.metrics.timing import schedule_qp_counts, timing_metrics, transition_timing
+from analyzer.metrics.violation import violated_levels, violation_metrics
 
 
 def compute_metrics(run: Any) -> dict[str, Any]:
@@ -29,7 +30,9 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         run: an :class:`analyzer.log.RunData`.
 
     Returns:
-        ``name, control_level, steps, duration_s, failed_steps, qp_retries, continuity,
+        ``name, control_level, steps, duration_s, failed_steps, qp_retries,
+        violated_levels`` (steps where a level's fully active task missed its bounds:
+        not a failure, see :mod:`.violation`), ``continuity,
         priority_violation, timing`` (with ``timing.transition``: step time with a
         transition in progress over without) and ``schedule_events`` (stacks and QP
         counts of each schedule event). ``continuity.refinement`` (the step refinement
@@ -48,6 +51,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         "duration_s": float(t[-1] - t[0]) if run.steps else 0.0,
         "failed_steps": failed_steps(t, run.found),
         "qp_retries": qp_retries(t, getattr(run, "qp_retries", None), run.found),
+        "violated_levels": violation_metrics(t, run.tasks),
         "continuity": continuity_metrics(t, run.command, run.qp_count, windows),
         "priority_violation": priority_violation(run.tasks, in_event),
         "timing": timing,
@@ -71,4 +75,6 @@ __all__ = [
     "schedule_qp_counts",
     "timing_metrics",
     "transition_timing",
+    "violated_levels",
+    "violation_metrics",
 ]

@@ -22,6 +22,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from analyzer.case import Case
 from analyzer.errors import RunInterrupted
 from analyzer.fileio import atomic_write_text, naming_file
@@ -55,12 +57,14 @@ def run_metrics(run: Any) -> dict[str, Any]:
 
 def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult:
     """Metrics (and, for a run folder, metrics.json and figures) of a finished run."""
-    metrics = run_metrics(result.run)
+    with np.errstate(all="ignore"):  # metrics of a diverged run: numbers, not warnings
+        metrics = run_metrics(result.run)
     metrics["wall_time_s"] = result.wall_time_s
     metrics["log_time_s"] = result.log_time_s
     metrics["stopped_early"] = result.stopped_early
     metrics["complete"] = result.run.complete
     metrics["stop_reason"] = result.stop_reason
+    metrics["divergence"] = result.divergence
     figs: tuple[Path, ...] = ()
     if out_dir is not None:
         atomic_write_text(

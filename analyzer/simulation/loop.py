@@ -15,11 +15,16 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
    hold unusable numbers does not reach it); other controllers and modes get the rows of
    step 1 as :class:`~analyzer.controllers.base.TaskRows`;
 3. a failed or non-finite step is flagged, counted and replaced by the documented
-   fallback (``on_failure = "hold"``: the last good command is held; ``"stop"``: the run
-   ends after recording the step);
+   fallback (:mod:`analyzer.simulation.fallback`: ``on_failure = "brake"``, the default,
+   a command that stops the joints; ``"hold"``: the last good command is held; ``"stop"``:
+   the run ends after recording the step);
 4. the step is stored in the columnar :class:`~analyzer.simulation.record.RunRecord` (residuals
    of every task for the priority-violation metric computed for all rows at once), and
-   the state integrated (:mod:`analyzer.simulation.integrators`).
+   the state integrated (:mod:`analyzer.simulation.integrators`);
+5. the new state is checked against the run's envelope (:mod:`analyzer.simulation.envelope`):
+   a non-finite state, a joint far outside its URDF range or far too fast ends the run as
+   *diverged* (ERROR event with the reason, ``stop_reason = "diverged"``, the log and the
+   record hold every step before it, ``complete`` is false).
 
 Every :data:`LOG_BATCH` steps the recorded steps are written to the MCAP
 (:meth:`analyzer.log.RunLogger.write_steps`); the metrics and figures are computed from
@@ -52,6 +57,8 @@ from analyzer.controllers.base import PlanQuery, TaskShape
 from analyzer.errors import STOP_SIGNALS, AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE
+from analyzer.simulation.envelope import DIVERGED, Envelope
+from analyzer.simulation.fallback import fallback_command
 from analyzer.simulation.integrators import integrate
 from analyzer.simulation.record import RunRecord, box_violation
 from analyzer.simulation.setup import (
@@ -82,11 +89,13 @@ class RunResult:
         failed_steps: steps flagged as failed.
         wall_time_s: wall time of the loop in s.
         log_time_s: part of it spent writing the log, in s.
-        stopped_early: ``on_failure = "stop"`` or a signal ended the run.
+        stopped_early: ``on_failure = "stop"``, a divergence or a signal ended the run.
         run: the recorded run (:class:`analyzer.log.RunData`).
         metrics: the run's metrics (``metrics.json``), when computed.
         figures: the PNG files written.
-        stop_reason: why the run ended before its end ("" when it did not).
+        stop_reason: why the run ended before its end ("" when it did not;
+            ``"diverged"`` when its state left the envelope, :attr:`divergence` says how).
+        divergence: the reason of a divergence ("" when the run did not diverge).
     """
 
     name: str
@@ -101,6 +110,12 @@ class RunResult:
     metrics: Mapping[str, Any] | None = None
     figures: tuple[Path, ...] = ()
     stop_reason: str = ""
+    divergence: str = ""
+
+    @property
+    def diverged(self) -> bool:
+        """The run's state left its envelope (:mod:`analyzer.simulation.envelope`)."""
+        return self.stop_reason == DIVERGED
 
     @property
     def steps_per_s(self) -> float:
@@ -537,7 +552,8 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     dq = np.zeros(nq) if case.initial_dq is None else np.array(case.initial_dq, dtype=float)
     last_cmd = np.zeros(nq)
     failed = 0
-    stopped, stop_reason = False, ""
+    stopped, stop_reason, divergence = False, "", ""
+    envelope = Envelope.of(model, case.joint_margin, case.velocity_factor)
     record = RunRecord(steps + 1, nq, logged_tasks(setup), case.level)
     book = _TaskBook(setup, record)
     task_parameters = ParameterCache(setup)
@@ -605,6 +621,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
     k = -1
     with (
         native_stdout_filtered(),
+        np.errstate(all="ignore"),  # a diverging state is reported as such, not as warnings
         stop_requests() as stop,
         # HQP default: task model and plan as ONE Function per step (analyzer.simulation.step)
         StepRunner(setup) if StepRunner.applies(setup) else contextlib.nullcontext() as runner,
@@ -680,8 +697,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                     cmd = M @ u + h if torque else u
                     last_cmd = cmd
                 else:
-                    cmd = last_cmd
-                    u = np.linalg.solve(M, cmd - h) if torque else cmd
+                    u, cmd = fallback_command(case.on_failure, case.level, dq, last_cmd, M, h)
                 record.store_step(k, t, to_ns(t), q, dq, cmd, state.new)
                 book.store(
                     k, state, stacks, rows, splits, activation, u, res, A, lo, up, val, tgt, err
@@ -689,6 +705,12 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
                 if conclude(k, t, res, ok, step_time, built) or k == steps:
                     break
                 q, dq = integrate(setup, q, dq, u, cmd, dt, None if velocity else (M, h))
+                divergence = envelope.violation(q, dq)
+                if divergence:
+                    why = f"run diverged after the step at t = {t:g} s: {divergence}"
+                    event(t, why, "ERROR", "run")
+                    stopped, stop_reason = True, DIVERGED
+                    break
                 if k + 1 - written >= LOG_BATCH:
                     flush(k + 1)
                 bar.update(k)
@@ -715,9 +737,10 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
             meta,
             environment,
             attachments=() if log is None else (Path(case.robot).name,),
-            complete=interrupted is None,
+            complete=interrupted is None and not divergence,
         ),
         stop_reason=stop_reason,
+        divergence=divergence,
     )
     if interrupted is not None:
         interrupted.result = result

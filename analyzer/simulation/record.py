@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from analyzer.log.reader import LoggedEvent, RunData, TaskSeries
+from analyzer.metrics.violation import violated_levels
 from analyzer.stack import Stack
 
 
@@ -152,6 +153,12 @@ class RunRecord:
         rows += (self.errors[k], self.activations[k], self.error_norms[k], self.residuals[k])
         finite = bool(np.isfinite(np.concatenate(rows)).all())
         return finite and not np.isinf(self.truncated[k]).any()
+
+    def violated_levels(self, start: int, stop: int) -> np.ndarray:
+        """Levels violated at steps ``start .. stop - 1``
+        (:func:`analyzer.metrics.violation.violated_levels`), for the solver messages."""
+        rows = slice(start, stop)
+        return violated_levels(self.levels[rows], self.activations[rows], self.residuals[rows])
 
     def task_messages(self, k: int) -> list[dict[str, Any]]:
         """The ``/analyzer/tasks`` entries of step k, in log order."""

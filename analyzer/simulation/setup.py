@@ -23,6 +23,7 @@ from analyzer.errors import CaseError, ModelError
 from analyzer.schedule import Schedule
 from analyzer.simulation.evaluator import CompiledEvaluator, compile_for_run
 from analyzer.stack import Stack
+from analyzer.tasks.base import consistent_bounds
 
 
 @dataclass(frozen=True)
@@ -175,8 +176,12 @@ def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codege
         off += task.n_params
         m, d = ex.A.shape[0], ex.value.shape[0]
         A.append(ex.A)
-        lo.append(ex.lower)
-        up.append(ex.upper)
+        # an inequality row's bounds never cross (tasks.base.consistent_bounds, the last resort)
+        lower, upper = ex.lower, ex.upper
+        if not task.equality:
+            lower, upper = consistent_bounds(lower, upper)
+        lo.append(lower)
+        up.append(upper)
         val.append(ex.value)
         tgt.append(ex.target)
         err.append(ex.error)

@@ -4,7 +4,8 @@
 applied through :func:`analyzer.simulation.prepare` and
 :func:`~analyzer.simulation.run_prepared` (imported in :func:`run_loop` only, so the run
 loop can move) into ``<sweep dir>/runs/<run id>/`` and reads back the
-run's ``metrics.json``. It never raises for a failing run: the row gets ``status = error``.
+run's ``metrics.json``. It never raises for a failing run: the row gets ``status = error``
+(a run that finished has the status of :func:`~analyzer.sweep.table.run_status`).
 
 Engines yield one outcome per run as runs end (:func:`run_one`: ``status``
 :data:`~analyzer.workers.DONE`, :data:`~analyzer.workers.STOPPED` or
@@ -42,7 +43,7 @@ from analyzer.case import Case
 from analyzer.errors import RunInterrupted
 from analyzer.fileio import atomic_write_text
 from analyzer.sweep.derived import derived_columns
-from analyzer.sweep.table import flatten
+from analyzer.sweep.table import flatten, run_status
 from analyzer.workers import DONE, NOT_RUN, POLL_S, STOPPED, run_stoppable
 
 RUNS_FOLDER = "runs"
@@ -105,8 +106,9 @@ def outcome(
 
 
 def run_one(job: RunJob) -> dict[str, Any]:
-    """Run one combination; its outcome, with its row (``status`` ok or error, metrics
-    flattened) unless it did not start.
+    """Run one combination; its outcome, with its row (``status`` of
+    :func:`~analyzer.sweep.table.run_status`, or error; metrics flattened) unless it did
+    not start.
 
     The run folder ``<sweep dir>/runs/<run>/<case name>/`` holds ``run.mcap`` and
     ``metrics.json`` exactly as ``analyzer run`` writes them (no figures); with
@@ -133,11 +135,12 @@ def run_one(job: RunJob) -> dict[str, Any]:
         except Exception as exc:  # a failing run is a row, not a crash of the sweep
             return outcome(job, DONE, error_row(job, f"{type(exc).__name__}: {exc}"))
     metrics = json.loads(metrics_text)
+    status, error = run_status(metrics)
     row = {
         "run": job.run,
         **job.values,
-        "status": "ok",
-        "error": "",
+        "status": status,
+        "error": error,
         "run_dir": job.run_dir,
         **flatten(metrics),
         **derived_columns(metrics, tracking),

@@ -18,6 +18,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from analyzer.report.figures import DPI, save_figure
 from analyzer.report.tables import format_number
 from analyzer.sweep.derived import MAIN_METRICS
 from analyzer.sweep.spec import SweepSpec, describe, split_key
+from analyzer.sweep.table import STATUSES
 
 SLOPE_METRIC = "sweep.window_max_jump"
 
@@ -147,7 +149,8 @@ def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
     for r in rows:
         cells = [str(r.get("run"))]
         cells += [describe({k: r.get(k)}).split("=", 1)[1] for k in keys]
-        cells.append(str(r.get("status")) if r.get("status") == "ok" else f"error: {r['error']}")
+        status = str(r.get("status"))
+        cells.append(status if status == "ok" else f"{status}: {r.get('error', '')}")
         cells += [format_number(r.get(m)) for m in [*metrics, "failed_steps.count"]]
         out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return out
@@ -156,14 +159,16 @@ def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
 def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> list[Path]:
     """Write the figures and ``SWEEP.md`` of a finished sweep; returns the files written."""
     keys = spec.keys
-    ok = sum(r.get("status") == "ok" for r in rows)
+    counts = Counter(str(r.get("status")) for r in rows)
+    tally = ", ".join(f"{counts.get(s, 0)} {s}" for s in STATUSES)
     written: list[Path] = []
     text = [
         f"# Sweep `{spec.name}`",
         "",
         f"Case `{spec.case.name}` ({spec.case.description or 'no description'}); "
         + (f"sweep file `{spec.file.name}`; " if spec.file else "")
-        + f"{len(rows)} runs, {ok} ok, {len(rows) - ok} error.",
+        + f"{len(rows)} runs: {tally} (`status`: `analyzer.sweep.table.run_status`; "
+        + "the figures draw the `ok` rows).",
         "",
         "Grid (Cartesian product; keys joined by commas vary together):",
         "",

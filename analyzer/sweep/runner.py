@@ -7,7 +7,8 @@ Order of work (the contract of the command):
    generated C once per distinct Function into the shared cache, so workers only load
    it); a bad one raises :class:`CaseError` naming the key and the combination, before any
    folder exists;
-2. with ``resume``, the rows of the earlier ``sweep.json`` with ``status = ok`` are kept
+2. with ``resume``, the rows of the earlier ``sweep.json`` with a finished status (``ok``,
+   ``failed_steps``, ``diverged``: deterministic results) are kept
    and their runs are not touched; every other combination runs;
 3. each row rewrites ``sweep.json`` and ``sweep.csv`` atomically, so a stop leaves a
    complete table of the rows that ran;
@@ -43,7 +44,7 @@ from analyzer.sweep.engines import (
     sequential_outcomes,
 )
 from analyzer.sweep.spec import SweepSpec, apply, describe, expand, guilty_key
-from analyzer.sweep.table import read_rows, write_table
+from analyzer.sweep.table import FINISHED, read_rows, write_table
 from analyzer.workers import batch_stop
 
 EXIT_OK, EXIT_ERRORS = 0, 1
@@ -196,7 +197,7 @@ def run_sweep(
     rows = {
         run: row
         for run, row in previous.items()
-        if run in order and row.get("status") == "ok" and (sweep_dir / row["run_dir"]).is_dir()
+        if run in order and row.get("status") in FINISHED and (sweep_dir / row["run_dir"]).is_dir()
     }
     kept = len(rows)
     todo = [j for j in all_jobs if j.run not in rows]

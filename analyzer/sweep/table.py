@@ -1,7 +1,9 @@
 """The sweep table: one row per run, flattened metrics, atomic ``sweep.csv`` / ``sweep.json``.
 
 Row columns, in order: ``run``, one column per swept key (named exactly as the key),
-``status`` (``ok`` | ``error``), ``error``, ``run_dir`` (relative to the sweep folder), then
+``status`` (:data:`STATUSES`: ``ok`` | ``failed_steps`` | ``diverged`` | ``error``, see
+:func:`run_status`), ``error`` (what went wrong, "" for ``ok``), ``run_dir`` (relative to
+the sweep folder), then
 every scalar of the run's ``metrics.json`` flattened with dots (lists are left out: the
 per-event values are in the run's own file), then the sweep's derived columns
 (:mod:`analyzer.sweep.derived`, prefixed ``sweep.``).
@@ -21,6 +23,13 @@ from typing import Any
 
 FIXED_COLUMNS = ("run",)
 STATUS_COLUMNS = ("status", "error", "run_dir")
+STATUSES = ("ok", "failed_steps", "diverged", "error")
+"""Row statuses: a run that finished with every step solved; one that finished with failed
+steps (the fallback command applied, ``failed_steps.count`` > 0); one whose state left its
+envelope (:mod:`analyzer.simulation.envelope`, stopped there); one that raised or was
+stopped by a signal."""
+FINISHED = STATUSES[:3]
+"""Statuses of rows that hold a deterministic result (``resume`` keeps them)."""
 TIMING_PREFIXES = ("timing.", "wall_time_s", "log_time_s", "environment.")
 """Columns that depend on the machine and the moment, not on the run's numbers."""
 
@@ -35,6 +44,17 @@ def flatten(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         elif value is None or isinstance(value, str | int | float | bool):
             out[name] = value
     return out
+
+
+def run_status(metrics: Mapping[str, Any]) -> tuple[str, str]:
+    """The status (:data:`STATUSES`, never ``error``) and the error text of a finished run,
+    from its ``metrics.json``: a divergence first, then failed steps, else ``ok``."""
+    if metrics.get("stop_reason") == "diverged":
+        return "diverged", str(metrics.get("divergence", ""))
+    failed = int((metrics.get("failed_steps") or {}).get("count", 0))
+    if failed:
+        return "failed_steps", f"{failed} failed steps (fallback on_failure applied)"
+    return "ok", ""
 
 
 def is_timing(column: str) -> bool:

@@ -334,6 +334,22 @@ class Task:
         raise NotImplementedError
 
 
+def consistent_bounds(lower: Any, upper: Any) -> tuple[Any, Any]:
+    """Bounds with ``lower <= upper`` row by row: a crossed row becomes the equality at its
+    midpoint (the minimiser of the summed squared violations of both bounds); every other
+    row is returned exactly as it is (numbers or CasADi expressions).
+
+    The last resort the task Function applies to every inequality task's rows
+    (:func:`analyzer.simulation.setup.build_task_function`), so that no level QP can fail on
+    its own bounds (:mod:`analyzer.controllers.hqp.cascade`, "Crossed bounds"). A task type
+    whose bounds can cross states its own rule first (``joint_limit``); for it this changes
+    nothing.
+    """
+    crossed = lower > upper
+    mid = 0.5 * (lower + upper)
+    return ca.if_else(crossed, mid, lower), ca.if_else(crossed, mid, upper)
+
+
 def common_fields(table: CaseTable, level: str) -> dict[str, Any]:
     """``name``, ``gains`` and ``weight`` of a task table, as keyword arguments."""
     return {

@@ -4,8 +4,9 @@ Keys: ``joint`` (required, name or 0-based index), ``lower``/``upper`` (rad; def
 URDF limits, required for a joint without finite limits), ``buffer`` (α, rad, default
 0.1, ``0 < 2 buffer < upper - lower``), ``form`` (``"inequality"``, the default, or
 ``"equality"``), ``velocity_limit`` (rad/s, default the URDF's), ``acceleration_limit``
-(rad/s², default 10), the gains, and ``activation`` (only ``joint_limit_buffer``; its
-limits are this task's ``lower``/``upper`` and its buffer defaults to this task's).
+(rad/s², default 10), ``lookahead`` (s, acceleration/torque levels, default ``1/kd``), the
+gains, and ``activation`` (only ``joint_limit_buffer``; its limits are this task's
+``lower``/``upper`` and its buffer defaults to this task's).
 
 ``form = "inequality"`` (Kim 2019 eq. (19)): a bilateral inequality on the joint's
 acceleration (acceleration/torque levels), with ``q_lo' = lower + α``, ``q_up' = upper - α``:
@@ -26,7 +27,34 @@ the range else ``q_lo'``; velocity law ``q̇ = λ (target - q)`` (acceleration/t
 ``k_p (target - q) - k_d q̇``). Meant to be inserted by the ``joint_limit_buffer``
 activation (Lee eq. (34)–(36)).
 
-signal = q (rad) for both forms.
+Consistent bounds (a decision: the paper does not say what happens when the bounds cross).
+Past the border, eq. (19)'s push ``k_p (q_up' − q) − k_d q̇`` can ask for more deceleration
+than the opposite bound ``−acceleration_limit`` allows (a joint arriving fast with stiff
+gains: lower > upper), and the level QP has no solution. The rule: **the push back into
+the range wins**; the opposite bound gives way to it (``lower = min(−limit, push)`` past
+``q_up'``, ``upper = max(limit, push)`` below ``q_lo'``; the same at the velocity level).
+Reason: the push is the braking the state needs to stay inside the range, the acceleration
+bound is only a default range of the free motion, so keeping the joint inside the limits
+is worth more than the acceleration bound. Both bounds are unchanged wherever they do not
+cross. (:func:`analyzer.controllers.hqp.cascade.consistent_bounds` is the engine's last
+resort for rows of other tasks; with this rule it never acts on a joint-limit row.)
+
+Activation signal (a decision): at the velocity level ``signal = q`` (rad), as in Lee 2012
+and Kim 2019. At the acceleration and torque levels the joint has momentum, and a
+position-only activation reaches 1 only at the limit itself: Kim's blended insertion
+brakes partially inside the buffer and a joint that arrives with speed passes the limit
+(measured: 0.0175 rad past it with kp = 100, where the abrupt insertion stays 0.03 rad
+inside). There the signal is the joint angle looked ahead along its velocity,
+
+    signal = q + τ q̇,    τ = ``lookahead`` (s, default 1/k_d),
+
+so the activation is 1 before the joint can reach the limit. Why τ = 1/k_d keeps the
+joint inside: with the full row past the border, ``q̈ <= k_p (q_up' − q) − k_d q̇`` gives
+``d/dt (q + q̇/k_d) = q̈/k_d + q̇ <= (k_p/k_d) (q_up' − q) < 0``, so the signal cannot pass
+``upper`` once it reaches it (where the activation is 1), and ``q <= signal`` while the
+joint moves towards the limit (q̇ >= 0). ``lookahead = 0`` gives the papers' position-only
+activation. The signal is the same for the abrupt insertion (fully active as soon as
+h > 0), so both transitions see the same event.
 """
 
 from __future__ import annotations
@@ -87,6 +115,16 @@ ACCELERATION_LIMIT = TaskKey(
     check="positive",
     meaning="acceleration bound away from the buffer (inequality form)",
 )
+LOOKAHEAD = TaskKey(
+    "lookahead",
+    "number >= 0",
+    default=None,
+    default_doc="1/kd",
+    unit="s",
+    levels=ACCELERATION_LEVELS,
+    check="nonnegative",
+    meaning="the activation signal is q + lookahead * dq (0: the joint angle alone)",
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -100,8 +138,9 @@ class JointLimit(Task):
     form: str = "inequality"
     velocity_limit: float
     acceleration_limit: float = DEFAULT_ACCELERATION_LIMIT
+    lookahead: float = 0.0
 
-    keys = (JOINT, LOWER, UPPER, BUFFER, FORM, VELOCITY_LIMIT, ACCELERATION_LIMIT)
+    keys = (JOINT, LOWER, UPPER, BUFFER, FORM, VELOCITY_LIMIT, ACCELERATION_LIMIT, LOOKAHEAD)
     activation_kinds = frozenset({"joint_limit_buffer"})
 
     @property
@@ -115,8 +154,9 @@ class JointLimit(Task):
         return 1
 
     def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
-        """One row e_jᵀ u with the bounds of the module docstring."""
+        """One row e_jᵀ u with the bounds and the signal of the module docstring."""
         qj, vj = q[self.joint], dq[self.joint]
+        signal = qj if level == "velocity" or self.lookahead == 0.0 else qj + self.lookahead * vj
         A = ca.SX.eye(q.shape[0])[self.joint, :]
         low, high = self.lower + self.buffer, self.upper - self.buffer
 
@@ -126,12 +166,19 @@ class JointLimit(Task):
         if self.equality:
             border = ca.if_else(qj > 0.5 * (self.lower + self.upper), high, low)
             b = push(border)
-            return TaskExpressions(A, b, b, qj, border, border - qj, signal=qj)
+            return TaskExpressions(A, b, b, qj, border, border - qj, signal=signal)
         limit = self.velocity_limit if level == "velocity" else self.acceleration_limit
-        lower = ca.if_else(qj < low, push(low), -limit)  # Kim 2019 eq. (19)
-        upper = ca.if_else(qj > high, push(high), limit)
+        # Kim 2019 eq. (19); where the push and the opposite bound cross, the push wins
+        # (module docstring, "Consistent bounds")
+        # (the branches switch on the signal: its activation is 0 where the bounds jump)
+        past_low, past_high = signal < low, signal > high
+        upper = ca.if_else(past_high, push(high), limit)
+        lower = ca.if_else(
+            past_low, push(low), ca.if_else(past_high, ca.fmin(-limit, upper), -limit)
+        )
+        upper = ca.if_else(past_low, ca.fmax(limit, lower), upper)
         clamped = ca.fmin(ca.fmax(qj, low), high)
-        return TaskExpressions(A, lower, upper, qj, clamped, clamped - qj, signal=qj)
+        return TaskExpressions(A, lower, upper, qj, clamped, clamped - qj, signal=signal)
 
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> JointLimit:
@@ -146,8 +193,10 @@ class JointLimit(Task):
             raise table.error(
                 BUFFER.name, f"a buffer < half the range ({0.5 * (upper - lower):g} rad)", buffer
             )
+        fields = common_fields(table, level)
+        default_lookahead = 1.0 / fields["gains"].kd if fields["gains"].kd > 0 else 0.0
         return cls(
-            **common_fields(table, level),
+            **fields,
             joint=joint,
             lower=lower,
             upper=upper,
@@ -155,6 +204,7 @@ class JointLimit(Task):
             form=FORM.string(table),
             velocity_limit=VELOCITY_LIMIT.number(table, float(model.velocity_limit[joint])),
             acceleration_limit=ACCELERATION_LIMIT.number(table),
+            lookahead=LOOKAHEAD.number(table, default_lookahead),
             activation=parse_activation(
                 table, cls.activation_kinds, {"lower": lower, "upper": upper, "buffer": buffer}
             ),

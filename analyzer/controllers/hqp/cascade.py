@@ -23,6 +23,20 @@ and the fixed constraints stay consistent to rounding even for linearly dependen
 (singular Jacobians), where solver round-off would otherwise make them inconsistent.
 Singular or conflicting levels are absorbed by their slack; nothing is rebuilt per step.
 
+Crossed bounds (a level cannot fail on its own bounds). With ``lower <= upper`` on every
+row, every level QP is feasible: the current level's slack is free and the fixed levels'
+``[lower − w*, upper − w*]`` contain the previous level's solution. The blending of a
+transition keeps the order (σ >= 0 scales both bounds, the offset ``A Σ c_j u*_j`` shifts
+both), so a crossed row can only come from a task whose own bounds cross, and the task
+Function never hands one over: each task type resolves a crossing by the rule its docstring
+states (``joint_limit``: the push back into the range wins over the acceleration/velocity
+bound; ``obstacle_distance`` has no upper bound), and as the last resort for any other
+inequality row :func:`analyzer.tasks.base.consistent_bounds` makes a crossed row the
+equality at its midpoint, the minimiser of the summed squared violations of both bounds.
+So a level minimises its violation instead of failing, and what is left of a failed QP is a
+solver failure; a level whose slack stays non-zero is *violated* (logged and counted, see
+:func:`analyzer.metrics.violation.violated_levels`), not failed.
+
 Regularisation design (the transition endpoints must be exact): the non-final levels
 minimise only their slack (plus the solvers' tiny proximal term δ), the last level adds
 the damping ε. Why this is exact: insert a row pinned to ``A u*_old`` above the old last

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -53,6 +54,37 @@ def _unit(x: float) -> float:
     """``x`` clipped to [0, 1] (NaN stays NaN); np.clip costs ≈ 5 µs on a scalar."""
     x = float(x)
     return 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
+
+
+def fold_state_event(inp: StepInput | PlanQuery) -> StepInput | PlanQuery:
+    """A schedule event that only inserts or only removes tasks with a state-driven
+    activation, as the stack that holds them, each with activation ``h · w``.
+
+    ``w`` is the task's schedule weight (β for an insertion, 1 − β for a removal,
+    :func:`analyzer.stack.schedule_weight`) and ``h`` its state-driven activation. Why: the
+    construction of an event (:mod:`.transitions`) blends the moving task's *full* bounds,
+    while before (removal) or after (insertion) the event the plan blends it by its
+    activation h (Kim eq. (11) with β = h). For h < 1 the two disagree at the event's
+    start (removal) or end (insertion): measured, a joint-limit task at h ≈ 1e-4 removed
+    over 0.2 s made the velocity command jump from 1.56 rad/s to 0. Folding the event into
+    the activation is exact at both ends (at β = 0 the weight is h, at β = 1 it is 0 or
+    h, and a task at weight 0 is dropped from the plan without a jump, :mod:`.transitions`)
+    and continuous in between (the product of two continuous weights). Any other event
+    (a reorder, a mixed insertion and removal, tasks without a state activation) is
+    returned unchanged.
+    """
+    if not 0.0 <= inp.beta < 1.0 or inp.old == inp.new:
+        return inp
+    old, new = set(stack_tasks(inp.old)), set(stack_tasks(inp.new))
+    moving = old ^ new
+    if not moving <= set(inp.activation) or not (old <= new or new <= old):
+        return inp
+    holding, other = (inp.old, inp.new) if new <= old else (inp.new, inp.old)
+    if _restrict(holding, old & new) != other:
+        return inp  # the kept tasks move too
+    weight = (1.0 - inp.beta) if new <= old else inp.beta
+    activation = {**inp.activation, **{t: inp.activation[t] * weight for t in moving}}
+    return replace(inp, old=holding, new=holding, beta=1.0, activation=activation)
 
 
 def _restrict(stack: Stack, present: set[str]) -> Stack:
@@ -315,6 +347,8 @@ class HQPController:
         Returns the UnsupportedTransitionError (and no weights) when no construction exists.
         Used by :meth:`step` and by :mod:`analyzer.simulation.step` to build the one-Function step.
         """
+        if self.transition == "hqp":
+            inp = fold_state_event(inp)
         compiled = self._compiled(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             return compiled, []
