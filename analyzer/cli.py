@@ -268,10 +268,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if result.stop is not None:
         return _stopped(result.stop)
     if not args.quiet:
-        errors = [r for r in result.rows if r.get("status") != "ok"]
+        errors = [r for r in result.rows if r.get("status") != "ok"]  # any status but ok
         print(
             f"{spec.name}: {result.ran} runs in {result.wall_time_s:.1f} s"
-            f" ({result.kept} kept), {len(errors)} not ok -> {result.sweep_dir}"
+            f" ({result.kept} kept), {len(errors)} errors -> {result.sweep_dir}"
         )
         for r in errors:
             print(f"  {r['run']}: {r['status']}: {r['error']}")

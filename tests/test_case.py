@@ -34,7 +34,7 @@ def test_case_by_name_and_defaults():
     assert case.file == PLANAR
     assert case.robot == (ROOT / "robots" / "planar3.urdf").resolve()
     assert case.steps == 20000
-    assert case.integrator == "euler" and case.on_failure == "hold"
+    assert case.integrator == "euler" and case.on_failure == "brake"
     assert case.schedule[1].stack == (("ee",), ("link2",))
 
 

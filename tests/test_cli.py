@@ -74,6 +74,9 @@ def test_run_then_report_side_by_side(tmp_path):
         **{
             'controller = "idv"': 'controller = "null_space"',
             'transition = "idv"': 'transition = "abrupt"',
+            # the abrupt null-space insertion at t = 0.05 s peaks at 332 rad/s (66 x the
+            # limit) and grows: a divergence the envelope stops; this test is run + report
+            "[initial]": "[envelope]\nvelocity_factor = 1e9\njoint_margin = 1e9\n\n[initial]",
         },
     )
     out = tmp_path / "out"
