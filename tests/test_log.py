@@ -275,7 +275,7 @@ def test_schemas_are_jsonschema_with_foxglove_names(run_file):
     topics = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     assert topics == {t.topic: t.schema_name for t in TOPICS.values()}
     own = [json.loads(by_name[n].data) for n in expected if n.startswith("analyzer.")]
-    optional = {"first_call", "qp_retries"}  # added later: older logs lack them
+    optional = {"first_call", "qp_retries", "violated_levels"}  # added later: older logs lack them
     assert all(set(s["required"]) == set(s["properties"]) - optional for s in own)
     log_levels = json.loads(by_name["foxglove.Log"].data)["properties"]["level"]["oneOf"]
     assert {a["title"]: a["const"] for a in log_levels} == {

@@ -309,7 +309,11 @@ JL = {"type": "joint_limit", "joint": "panda_joint2", "lower": -1.0, "upper": 1.
 
 @pytest.mark.parametrize("level", LEVELS)
 def test_joint_limit_inequality_bounds_at_the_breakpoints(panda, level):
-    task = make(panda, level, **JL, acceleration_limit=7.0, velocity_limit=1.5, **gains(level))
+    """The papers' position-only activation (lookahead 0): branches switch on q alone."""
+    extra = {} if level == "velocity" else {"lookahead": 0.0}
+    task = make(
+        panda, level, **JL, acceleration_limit=7.0, velocity_limit=1.5, **extra, **gains(level)
+    )
     ev = Evaluator(task, panda, level)
     assert not task.equality
     limit = 1.5 if level == "velocity" else 7.0
@@ -328,10 +332,37 @@ def test_joint_limit_inequality_bounds_at_the_breakpoints(panda, level):
         np.testing.assert_allclose(out.A, np.eye(7)[[1]])
         push_low = hand_law(level, low - qj, 0.0, 0.0, dq[1], 0.0)  # Kim 2019 eq. (19)
         push_high = hand_law(level, high - qj, 0.0, 0.0, dq[1], 0.0)
-        assert out.lower[0] == pytest.approx(push_low if inside_low else -limit, abs=1e-12)
-        assert out.upper[0] == pytest.approx(push_high if inside_high else limit, abs=1e-12)
+        # past a border the push back into the range wins over the opposite bound
+        lower = push_low if inside_low else min(-limit, push_high) if inside_high else -limit
+        upper = push_high if inside_high else max(limit, push_low) if inside_low else limit
+        assert out.lower[0] == pytest.approx(lower, abs=1e-12)
+        assert out.upper[0] == pytest.approx(upper, abs=1e-12)
+        assert out.lower[0] <= out.upper[0]
         assert out.signal == qj
         assert out.target[0] == pytest.approx(min(max(qj, low), high))
+
+
+@pytest.mark.parametrize("level", ["acceleration", "torque"])
+def test_joint_limit_lookahead_signal_switches_the_branches(panda, level):
+    """signal = q + lookahead q̇ (default 1/kd); the eq. (19) branches follow the signal."""
+    task = make(panda, level, **JL, acceleration_limit=7.0, **gains(level))
+    assert task.lookahead == pytest.approx(1.0 / KD)
+    ev = Evaluator(task, panda, level)
+    q, dq = random_state(panda)
+    high = 1.0
+    q[1] = high - 0.05  # inside the range by position ...
+    for vj in (-1.0, 0.0, 1.0):
+        dq[1] = vj
+        out = ev(q, dq)
+        signal = q[1] + vj / KD
+        assert float(out.signal) == pytest.approx(signal, abs=1e-12)
+        push_high = hand_law(level, high - q[1], 0.0, 0.0, vj, 0.0)
+        if signal > high:  # ... but past the border by the signal: the push is on
+            assert out.upper[0] == pytest.approx(push_high, abs=1e-12)
+            assert out.lower[0] == pytest.approx(min(-7.0, push_high), abs=1e-12)
+        else:
+            assert out.upper[0] == pytest.approx(7.0, abs=1e-12)
+            assert out.lower[0] == pytest.approx(-7.0, abs=1e-12)
 
 
 @pytest.mark.parametrize("level", LEVELS)
