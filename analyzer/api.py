@@ -105,7 +105,8 @@ class Run:
     def to_dataframe(self) -> Any:
         """The run as a pandas DataFrame, one row per step, indexed by ``t``.
 
-        Columns: ``q[i]``, ``dq[i]``, ``command[i]`` per joint, ``qp_count``,
+        Columns: ``q.<joint>``, ``dq.<joint>``, ``command.<joint>`` per joint, named as
+        in the URDF (``q.panda_joint1``; ``q[i]`` for a log without joint names), ``qp_count``,
         ``step_time_s``, ``found``, ``status``, ``qp_retries``, and per task ``<task>.value[i]``,
         ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
         ``<task>.residual``, ``<task>.truncated_residual``.
@@ -122,9 +123,16 @@ class Run:
             ) from exc
         d = self.data
         cols: dict[str, Any] = {}
+        names = tuple(getattr(d, "joint_names", ()) or ())
         for key in ("q", "dq", "command"):
             arr = getattr(d, key)
-            cols.update({f"{key}[{i}]": arr[:, i] for i in range(arr.shape[1])})
+            named = len(names) == arr.shape[1] and len(set(names)) == len(names)
+            labels = (
+                [f"{key}.{n}" for n in names]
+                if named
+                else [f"{key}[{i}]" for i in range(arr.shape[1])]
+            )
+            cols.update({label: arr[:, i] for i, label in enumerate(labels)})
         s = self.solver
         cols.update(
             qp_count=s.qp_count,

@@ -50,10 +50,10 @@ from typing import Any
 
 from analyzer.activation import PROFILES
 from analyzer.case_table import CaseTable
-from analyzer.errors import CaseError, did_you_mean
+from analyzer.errors import CaseError, ModelError, did_you_mean
+from analyzer.model.paths import REPO_ROOT
 from analyzer.stack import Stack, as_stack
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 CASES_DIR = REPO_ROOT / "cases"
 LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
@@ -401,19 +401,19 @@ def _parse_schedule(
 
 
 def _resolve_robot(robot: str, file: Path | None) -> Path:
-    candidates = []
-    if file is not None:
-        candidates.append(Path(file).parent / robot)
-    candidates += [REPO_ROOT / robot, Path.cwd() / robot]
-    for c in candidates:
-        if _is_file(c):
-            return c.resolve()
-    raise CaseError(
-        file,
-        "robot",
-        "an existing URDF file (relative to the case file, then the repo root)",
-        robot,
-    )
+    """The case's URDF (:func:`analyzer.model.paths.resolve_robot`), or a CaseError."""
+    from analyzer.model.paths import resolve_robot
+
+    try:
+        return resolve_robot(robot, None if file is None else Path(file).parent)
+    except ModelError:
+        raise CaseError(
+            file,
+            "robot",
+            "an existing URDF file (relative to the case file, then the repo root, then the "
+            "working directory) or the name of a robot in robots/",
+            robot,
+        ) from None
 
 
 def check_unique_names(cases: list[Case]) -> None:

@@ -28,6 +28,7 @@ the transition > without"). A claim without a criterion is reported, not judged.
 from __future__ import annotations
 
 import inspect
+import math
 import operator
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -362,16 +363,20 @@ REFINEMENT_QUANTITIES = ("continuity_order",)
 
 
 def failing(claim: Mapping[str, Any], verdict: Verdict, refined: bool = True) -> bool:
-    """True when a claim does not hold, or has a criterion but could not be measured.
+    """True when a claim does not hold, or has a criterion but could not be measured
+    (no value, or a value that is not a finite number: a NaN measurement, e.g. a
+    degenerate geometry, fails rather than passing unjudged).
 
     Without the refinement runs (``refined`` False) a claim on a quantity of
     :data:`REFINEMENT_QUANTITIES` is left unjudged, not failed: nothing measured it.
     """
     if not refined and claim.get("quantity") in REFINEMENT_QUANTITIES:
         return False
-    return verdict.holds is False or (
-        bool(claim.get("criterion")) and claim.get("measured") is None
+    measured = claim.get("measured")
+    unmeasured = measured is None or (
+        isinstance(measured, float | int) and not math.isfinite(measured)
     )
+    return verdict.holds is False or (bool(claim.get("criterion")) and unmeasured)
 
 
 def _swapped_levels(old: Sequence[Sequence[str]], new: Sequence[Sequence[str]]) -> list[int]:

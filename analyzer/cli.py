@@ -22,6 +22,7 @@ from analyzer.fileio import os_error_message
 
 if TYPE_CHECKING:
     from analyzer.log import RunData
+    from analyzer.log.live import LiveView
 
 DEFAULT_OUT = Path("results")
 LIST_HEADER = ("name", "level", "controller", "transition", "steps", "description")
@@ -41,6 +42,18 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("cases", nargs="+", help="case file paths or names in cases/")
     run.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output root (results/)")
     _common_run_flags(run)
+    run.add_argument(
+        "--live",
+        action="store_true",
+        help="serve the run to Foxglove over WebSocket while it runs (waits for a client)",
+    )
+    run.add_argument("--port", type=int, default=8765, help="--live: WebSocket port (8765)")
+    run.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="--live: simulated s per wall s (1 = real time, 0 = as fast as possible)",
+    )
 
     rep = sub.add_parser("reproduce", help="run every paper case and write REPORT.md")
     rep.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output root (results/)")
@@ -164,7 +177,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "list":
         return _cmd_list()
     if args.command == "tasks":
-        from analyzer.tasks.reference import render_markdown, render_text
+        from analyzer.tasks.key_table import render_markdown, render_text
 
         print(render_markdown() if args.markdown else render_text(), end="")
         return 0
@@ -232,7 +245,13 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         folder = Path(args.out) / setup.case.name
         if (folder / "run.mcap").exists() or (folder / "metrics.json").exists():
             print(f"{setup.case.name}: replacing the previous run in {folder}", file=sys.stderr)
-        res = run_prepared(setup, args.out, progress=not args.quiet, figures=not args.no_figures)
+        res = run_prepared(
+            setup,
+            args.out,
+            progress=not args.quiet,
+            figures=not args.no_figures,
+            live=_live_view(args),
+        )
         if res.diverged:  # one line, no metrics of a meaningless tail; exit 1 at the end
             diverged += 1
             print(
@@ -247,6 +266,13 @@ def _cmd_run(names: Sequence[str], args: argparse.Namespace) -> int:
         )
         print(format_metrics_summary(dict(res.metrics or {})))
     return 1 if diverged else 0
+
+
+def _live_view(args: argparse.Namespace) -> LiveView | None:
+    """The live view of ``analyzer run --live`` (None without ``--live``)."""
+    from analyzer.log.live import LiveView
+
+    return LiveView(port=args.port, speed=args.speed) if args.live else None
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:

@@ -1,10 +1,10 @@
 """Exported C packages: a robot's kinematics and dynamics, or a case's controller step.
 
 ``analyzer codegen ROBOT_OR_URDF_OR_CASE --out DIR`` (:func:`codegen_main`). The robot
-package is :func:`analyzer.codegen.export_model_package`; the controller-step package of a
+package is :func:`analyzer.c_package.export_model_package`; the controller-step package of a
 case (every stack shape of its schedule, task model included) is built here from the
-open-loop walk of the schedule (:func:`analyzer.simulation.step.open_loop`). :mod:`analyzer.codegen`
-only turns CasADi Functions into C, libraries and packages.
+open-loop walk of the schedule (:func:`analyzer.simulation.open_loop.open_loop`).
+:mod:`analyzer.codegen` only turns CasADi Functions into C, libraries and packages.
 """
 
 from __future__ import annotations
@@ -16,18 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from analyzer.codegen import (
-    REPO_ROOT,
-    c_comment,
-    c_tag,
-    check_functions,
-    check_identifier,
-    check_prefix,
-    export_model_package,
-    resolve_robot,
-    write_package,
-)
+from analyzer.c_package import c_comment, c_tag, export_model_package, write_package
+from analyzer.codegen import check_functions, check_identifier, check_prefix
 from analyzer.errors import SolverError
+from analyzer.model.paths import known_robots, resolve_robot
 
 
 def codegen_main(argv: list[str]) -> int:
@@ -210,9 +202,10 @@ def export_step_package(
     """Export a case's controller step (every stack shape of its schedule) as a C package.
 
     The schedule is walked open-loop at the control rate with the state held at the
-    initial q, dq (:func:`analyzer.simulation.step.open_loop`); each distinct plan becomes one step
-    function ``step_<i>(q, dq, p, weights)`` that evaluates the task model and every QP
-    of the step (:class:`analyzer.simulation.step.StepFunction`). Files: ``<package>.c/.h``,
+    initial q, dq (:func:`analyzer.simulation.open_loop.open_loop`); each distinct plan
+    becomes one step function ``step_<i>(q, dq, p, weights)`` that evaluates the task
+    model and every QP of the step
+    (:class:`analyzer.controllers.hqp.compiled_step.StepFunction`). Files: ``<package>.c/.h``,
     ``<package>_case.h`` (sizes, held state, plans, input/output documentation),
     ``schedule.bin``, ``main.c`` (runs the schedule and times every call), ``Makefile``
     (``-Wall -Wextra -Werror -Wno-unused-parameter``), ``README.md``.
@@ -229,10 +222,11 @@ def export_step_package(
 
     Raises:
         SolverError: ``solver`` cannot be code-generated, or a plan fails with it (checked
-            in Python before anything is written, :func:`analyzer.simulation.step.check_open_loop`).
+            in Python before anything is written,
+            :func:`analyzer.simulation.open_loop.check_open_loop`).
         AnalyzerError: not an HQP case, a case with singular splits, or a bad name.
     """
-    from analyzer.simulation.step import check_open_loop, open_loop, schedule_rows
+    from analyzer.simulation.open_loop import check_open_loop, open_loop, schedule_rows
 
     if solver not in STEP_SOLVERS:
         raise SolverError(solver, f"cannot be code-generated; expected one of {list(STEP_SOLVERS)}")
@@ -275,7 +269,7 @@ def case_argument(argument: str) -> Path | None:
     path = Path(argument).expanduser()
     if path.suffix == ".toml":
         return path
-    if path.is_file() or (REPO_ROOT / "robots" / f"{argument}.urdf").is_file():
+    if path.is_file() or argument in known_robots():
         return None
     try:
         return resolve_case_path(argument)

@@ -9,15 +9,26 @@ fingerprints that differ by more than ``rtol`` relative to ``max(1, |a|, |b|)``.
 ``python scripts/fingerprint.py``; ``tests/test_fingerprints.py`` runs every case and
 compares. A change that moves a shipped number on purpose regenerates the file and says
 why in its commit.
+
+:func:`case_fingerprint` fingerprints a case's run in memory (:func:`analyzer.api.run`):
+the same loop as ``analyzer run``, without the log, and the same metrics, computed from
+the same record (a logged run's metrics are computed from its record too, never from
+the file read back); :func:`case_fingerprints` does so for several cases in a process
+pool. The arrays of a run read back from its MCAP are those of its record (floats
+written with their shortest round-trip repr; a non-finite number of the record is
+written as null and read back as NaN, so the two would differ only for ±inf).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from analyzer.case import Case, load_case
 
 SAMPLES = 100
 # metric keys that hold wall-clock measurements or the machine, never compared
@@ -105,3 +116,42 @@ def compare(
         elif not _close(a[key], b[key], rtol):
             diffs.append(f"{key}: {a[key]!r} -> {b[key]!r}")
     return diffs
+
+
+def case_fingerprint(
+    case: Case | str | Path, samples: int = SAMPLES, codegen: bool = True
+) -> dict[str, Any]:
+    """The fingerprint of a case's run in memory (nothing written).
+
+    Args:
+        case: a :class:`~analyzer.case.Case`, a case name in ``cases/`` or a path.
+        samples: number of sampled steps.
+        codegen: compiled C for the model (default) or interpreted CasADi.
+    """
+    from analyzer.api import run
+
+    result = run(case, codegen=codegen)
+    return fingerprint(result.data, result.metrics, samples)
+
+
+def case_fingerprints(
+    cases: Iterable[Case | str | Path], jobs: int = 2, samples: int = SAMPLES
+) -> dict[str, dict[str, Any]]:
+    """The fingerprints of ``cases`` (each a :class:`~analyzer.case.Case`, a name or a
+    path) run in memory, longest first, in a ``spawn`` pool of ``jobs`` processes
+    (:func:`analyzer.workers.spawn_pool`; in this process when ``jobs`` is 1).
+
+    Returns:
+        Case name -> fingerprint, in the order of ``cases``.
+    """
+    from analyzer.workers import spawn_pool
+
+    loaded = [c if isinstance(c, Case) else load_case(c) for c in cases]
+    order = sorted(loaded, key=lambda c: -c.steps)
+    if jobs <= 1:
+        prints = {c.name: case_fingerprint(c, samples) for c in order}
+    else:
+        with spawn_pool(min(jobs, len(order))) as pool:
+            futures = {c.name: pool.submit(case_fingerprint, c, samples) for c in order}
+            prints = {name: f.result() for name, f in futures.items()}
+    return {c.name: prints[c.name] for c in loaded}

@@ -11,22 +11,23 @@ Decisions:
   not report that repository's commit. ``-dirty`` is appended when tracked files differ
   from the commit (untracked files, such as regenerated results, do not count). Without
   git, outside a checkout, or when git fails or hangs, the ``git_commit`` entry is absent.
-* Versions come from the installed distributions (:mod:`importlib.metadata`), python and
-  casadi through :func:`analyzer.log.environment_info` (the ``analyzer.environment``
-  metadata).
+* Versions come from the installed distributions (:mod:`importlib.metadata`);
+  :func:`environment_info` gives them with the machine (the ``analyzer.environment``
+  metadata of a run).
 """
 
 from __future__ import annotations
 
 import importlib.metadata
 import json
+import os
+import platform
 import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from analyzer.codegen import COMPILER, DEFAULT_FLAGS
-from analyzer.log import environment_info
 
 PACKAGE_PARENT = Path(__file__).resolve().parent.parent
 """Folder holding the ``analyzer`` package (the repository root in a checkout)."""
@@ -36,10 +37,39 @@ GIT_TIMEOUT_S = 5.0  # s, per git call
 
 def analyzer_version() -> str:
     """The installed ``analyzer`` distribution's version (``not installed`` without one)."""
+    return _version("analyzer")
+
+
+def _version(dist: str) -> str:
     try:
-        return importlib.metadata.version("analyzer")
+        return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
         return "not installed"
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def environment_info() -> dict[str, str]:
+    """Versions and machine of the run (``analyzer.environment`` metadata)."""
+    return {
+        "python": platform.python_version(),
+        "casadi": _version("casadi"),
+        "pinocchio": _version("pin"),
+        "numpy": _version("numpy"),
+        "mcap": _version("mcap"),
+        "platform": platform.platform(),
+        "cpu": _cpu_model(),
+        "cores": str(os.cpu_count() or 0),
+    }
 
 
 def _git(args: Sequence[str], cwd: Path) -> str | None:

@@ -8,7 +8,7 @@ key caches of solvers built once per stack shape.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -48,15 +48,33 @@ def stack_tasks(stack: Stack) -> tuple[str, ...]:
     return tuple(name for level in stack for name in level)
 
 
-def level_of(stack: Stack) -> dict[str, int]:
+def level_of(stack: Sequence[Sequence[str]]) -> dict[str, int]:
     """Map each task name to its level index (0 = highest) in ``stack``."""
     return {name: i for i, level in enumerate(stack) for name in level}
 
 
-def restrict(stack: Stack, names: set[str] | frozenset[str]) -> Stack:
+def restrict(stack: Stack, names: Iterable[str]) -> Stack:
     """``stack`` with only the tasks in ``names`` (empty levels dropped)."""
-    levels = (tuple(n for n in level if n in names) for level in stack)
+    keep = names if isinstance(names, set | frozenset) else set(names)
+    levels = (tuple(n for n in level if n in keep) for level in stack)
     return tuple(level for level in levels if level)
+
+
+def stack_text(stack: Sequence[Sequence[str]]) -> str:
+    """The one notation of a stack in messages, events and reports: levels from the highest
+    priority, ``<`` between levels, a level of several tasks in parentheses
+    (``ee < (posture, jl)``), ``(empty)`` for no task."""
+    return (
+        " < ".join(lv[0] if len(lv) == 1 else "(" + ", ".join(lv) + ")" for lv in stack)
+        or "(empty)"
+    )
+
+
+def task_membership(old: Stack, new: Stack, name: str) -> tuple[int, bool, bool]:
+    """Task ``name``'s level during a step from ``old`` to ``new`` (its level in ``new``
+    first, else in ``old``, else -1), and whether it is in ``new`` and in ``old``."""
+    ln, lo = level_of(new), level_of(old)
+    return ln.get(name, lo.get(name, -1)), name in ln, name in lo
 
 
 def schedule_activation(name: str, old: Stack, new: Stack, beta: float) -> float:

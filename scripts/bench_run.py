@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from analyzer.report.markdown import table
+
 ROOT = Path(__file__).resolve().parents[1]
 ANALYZER = [sys.executable, "-m", "analyzer.cli"]
 BEFORE_COMMIT = "1000cd7"  # the last commit before the run-loop rewrite
@@ -179,6 +181,23 @@ def _measured(args: list[str], python: str = sys.executable) -> tuple[float, flo
     return float(wall), int(rss) / 1024.0, p.stdout
 
 
+RUN_HEADER = (
+    "case",
+    "steps",
+    "wall s",
+    "µs/step",
+    "controller call µs (mean)",
+    "rest µs",
+    "bare cascade µs (before the row)",
+    "ratio to bare cascade",
+    "peak RSS MiB",
+)
+
+
+def _met(ok: bool) -> str:
+    return "yes" if ok else "no"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "BENCH_RUN.md")
@@ -219,25 +238,30 @@ def main() -> int:
             rows.append((name, steps, label, r, units[-1]))
             print(f"{label}: {r['us_per_step']:.0f} µs/step", file=sys.stderr, flush=True)
         cascade = float(np.median(units))  # the unit of every ratio
-        table = []
+        run_rows = []
         for name, steps, label, r, unit in rows:
             ratio = r["us_per_step"] / cascade
             ratios[(name, steps)] = ratio
             rest = r["us_per_step"] - r["controller_us"]
-            table.append(
-                f"| {label} | {r['steps']} | {r['wall_s']:.1f} | {r['us_per_step']:.0f} | "
-                f"{r['controller_us']:.0f} | {rest:.0f} | {unit:.1f} | {ratio:.2f} | "
-                f"{r['rss_mib']:.0f} |"
+            run_rows.append(
+                [
+                    label,
+                    r["steps"],
+                    f"{r['wall_s']:.1f}",
+                    f"{r['us_per_step']:.0f}",
+                    f"{r['controller_us']:.0f}",
+                    f"{rest:.0f}",
+                    f"{unit:.1f}",
+                    f"{ratio:.2f}",
+                    f"{r['rss_mib']:.0f}",
+                ]
             )
         lines += [
             "Bare 3-level qpOASES cascade (3 QPs, 7 variables, buffer API), measured before "
             f"each row (column 7): **{cascade:.1f} µs** per call, the median over the rows "
             f"({min(units):.1f}–{max(units):.1f} µs), the unit of the ratios.",
             "",
-            "| case | steps | wall s | µs/step | controller call µs (mean) | rest µs | "
-            "bare cascade µs (before the row) | ratio to bare cascade | peak RSS MiB |",
-            "|---|---|---|---|---|---|---|---|---|",
-            *table,
+            *table(RUN_HEADER, run_rows).splitlines(),
         ]
         rss = {}
         for steps in (20000, 60000):
@@ -245,21 +269,20 @@ def main() -> int:
         growth = (rss[60000]["rss_mib"] - rss[20000]["rss_mib"]) * 1024 / 40000
         extrapolated = rss[60000]["rss_mib"] + growth * (1_200_000 - 60000) / 1024
         swap = run_case(case_copy("swap_three_tasks_hqp", None, tmp), tmp / "m")
-        lines += [
-            "",
-            "| memory (swap_three_tasks_hqp) | peak RSS MiB |",
-            "|---|---|",
-            f"| 20 000 steps | {rss[20000]['rss_mib']:.0f} |",
-            f"| 60 000 steps | {rss[60000]['rss_mib']:.0f} |",
-            f"| shipped ({swap['steps']} steps) | {swap['rss_mib']:.0f} |",
-            f"| growth per step | {growth:.3f} KiB |",
-            f"| 1 200 000 steps, extrapolated | {extrapolated:.0f} |",
+        memory = [
+            ["20 000 steps", f"{rss[20000]['rss_mib']:.0f}"],
+            ["60 000 steps", f"{rss[60000]['rss_mib']:.0f}"],
+            [f"shipped ({swap['steps']} steps)", f"{swap['rss_mib']:.0f}"],
+            ["growth per step", f"{growth:.3f} KiB"],
+            ["1 200 000 steps, extrapolated", f"{extrapolated:.0f}"],
         ]
         if args.long:
             long = run_case(case_copy("swap_three_tasks_hqp", 1_200_000, tmp), tmp / "m")
-            lines.append(
-                f"| 1 200 000 steps, measured ({long['wall_s']:.0f} s) | {long['rss_mib']:.0f} |"
+            memory.append(
+                [f"1 200 000 steps, measured ({long['wall_s']:.0f} s)", f"{long['rss_mib']:.0f}"]
             )
+        header = ["memory (swap_three_tasks_hqp)", "peak RSS MiB"]
+        lines += ["", *table(header, memory).splitlines()]
         reproduce_s = None
         before_s, before_label = REPRODUCE_BEFORE_S, "recorded before the rewrite, same day"
         if not args.quick:
@@ -275,39 +298,53 @@ def main() -> int:
             )
             m = re.search(r"in ([\d.]+) s", stdout)
             reproduce_s = float(m.group(1)) if m else wall
-            lines += [
-                "",
-                "| reproduction (294 014 steps, figures) | s |",
-                "|---|---|",
-                f"| `analyzer reproduce` before the rewrite ({before_label}) | {before_s:.1f} |",
-                f"| `analyzer reproduce --no-refine` now (wall {wall:.1f} s) | {reproduce_s:.1f} |",
+            reproduction = [
+                [f"`analyzer reproduce` before the rewrite ({before_label})", f"{before_s:.1f}"],
+                [f"`analyzer reproduce --no-refine` now (wall {wall:.1f} s)", f"{reproduce_s:.1f}"],
             ]
+            header = ["reproduction (294 014 steps, figures)", "s"]
+            lines += ["", *table(header, reproduction).splitlines()]
     worst = max(ratios.items(), key=lambda kv: kv[1])
     kim_ratios = {k: v for k, v in ratios.items() if k[0] in KIM_CASES}
     worst_kim = max(kim_ratios.values())
-    lines += [
-        "",
-        "## Goals (issue 10)",
-        "",
-        "| goal | target | measured | met |",
-        "|---|---|---|---|",
-        f"| whole-process µs/step over the bare cascade, 7-DoF HQP cases | ≤ {GOALS['ratio']} | "
-        f"{worst_kim:.2f} (worst) | {'yes' if worst_kim <= GOALS['ratio'] else 'no'} |",
-        f"| same, every row | ≤ {GOALS['ratio']} | {worst[1]:.2f} ({worst[0][0]}) | "
-        f"{'yes' if worst[1] <= GOALS['ratio'] else 'no'} |",
-        f"| RSS growth per step (20 k -> 60 k steps) | ≤ {GOALS['growth_kib']} KiB | "
-        f"{growth:.3f} KiB | "
-        f"{'yes' if growth <= GOALS['growth_kib'] else 'no'} |",
-        f"| swap_three_tasks_hqp peak RSS | ≤ {GOALS['swap_peak_mib']:.0f} MiB | "
-        f"{swap['rss_mib']:.0f} MiB | "
-        f"{'yes' if swap['rss_mib'] <= GOALS['swap_peak_mib'] else 'no'} |",
+    goals = [
+        [
+            "whole-process µs/step over the bare cascade, 7-DoF HQP cases",
+            f"≤ {GOALS['ratio']}",
+            f"{worst_kim:.2f} (worst)",
+            _met(worst_kim <= GOALS["ratio"]),
+        ],
+        [
+            "same, every row",
+            f"≤ {GOALS['ratio']}",
+            f"{worst[1]:.2f} ({worst[0][0]})",
+            _met(worst[1] <= GOALS["ratio"]),
+        ],
+        [
+            "RSS growth per step (20 k -> 60 k steps)",
+            f"≤ {GOALS['growth_kib']} KiB",
+            f"{growth:.3f} KiB",
+            _met(growth <= GOALS["growth_kib"]),
+        ],
+        [
+            "swap_three_tasks_hqp peak RSS",
+            f"≤ {GOALS['swap_peak_mib']:.0f} MiB",
+            f"{swap['rss_mib']:.0f} MiB",
+            _met(swap["rss_mib"] <= GOALS["swap_peak_mib"]),
+        ],
     ]
     if reproduce_s:
         speedup = before_s / reproduce_s
-        lines.append(
-            f"| `analyzer reproduce` speed-up | ≥ {GOALS['reproduce_speedup']}x | {speedup:.2f}x | "
-            f"{'yes' if speedup >= GOALS['reproduce_speedup'] else 'no'} |"
+        goals.append(
+            [
+                "`analyzer reproduce` speed-up",
+                f"≥ {GOALS['reproduce_speedup']}x",
+                f"{speedup:.2f}x",
+                _met(speedup >= GOALS["reproduce_speedup"]),
+            ]
         )
+    header = ["goal", "target", "measured", "met"]
+    lines += ["", "## Goals (issue 10)", "", *table(header, goals).splitlines()]
     text = "\n".join(lines) + "\n"
     args.out.write_text(text)
     print(text)

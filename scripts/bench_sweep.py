@@ -32,6 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from analyzer.report.markdown import table  # noqa: E402
 from analyzer.sweep import load_spec, run_sweep  # noqa: E402
 
 WORKERS = 2
@@ -72,6 +73,9 @@ def timed(engine: str, runs: int, duration: float) -> tuple[float, float]:
         return res.wall_time_s, start_s
 
 
+HEADER = ("engine", "workers", "wall time [s]", "speed-up", "per-run overhead [ms]", "start [s]")
+
+
 def main() -> int:
     """Run the three engines and write the Markdown table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -87,10 +91,7 @@ def main() -> int:
         results[engine] = timed(engine, args.runs, args.duration)
         print(f"{engine}: {results[engine][0]:.1f} s", file=sys.stderr)
     seq = results["sequential"][0]
-    rows = [
-        "| engine | workers | wall time [s] | speed-up | per-run overhead [ms] | start [s] |",
-        "|---|---|---|---|---|---|",
-    ]
+    rows = []
     for engine, label in (
         ("sequential", "sequential (this process)"),
         ("pool", "process pool (spawn), --jobs 2"),
@@ -100,8 +101,7 @@ def main() -> int:
         workers = 1 if engine == "sequential" else WORKERS
         overhead = (wall * workers - seq) / args.runs * 1e3
         rows.append(
-            f"| {label} | {workers} | {wall:.1f} | {seq / wall:.2f}x | {overhead:.0f} "
-            f"| {start:.1f} |"
+            [label, workers, f"{wall:.1f}", f"{seq / wall:.2f}x", f"{overhead:.0f}", f"{start:.1f}"]
         )
     steps = round(args.duration / 0.0005)
     text = "\n".join(
@@ -115,7 +115,7 @@ def main() -> int:
             f"Python {platform.python_version()}). Targets of issue 11: speed-up >= 1.8x "
             "(pool) and >= 1.6x (Dask) with 2 workers on 2 cores.",
             "",
-            *rows,
+            *table(HEADER, rows).splitlines(),
             "",
             "Wall time: `run_sweep` dispatch (validation and compile cache before it). "
             "Per-run overhead = (wall x workers - sequential wall) / runs: process time beyond "

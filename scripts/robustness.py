@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from analyzer.report.markdown import table
 from analyzer.report.tables import format_number
 from analyzer.robustness import LimitScenario, Verdict, judge, limit_grid, obstacle_grid
 
@@ -89,10 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{len(verdicts)} scenarios, {claimed} claimed (the abrupt run sound), "
         f"{len(broken)} broken.",
         "",
-        "| " + " | ".join(head) + " |",
-        "|" + "---|" * len(head),
-        *("| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows),
-        "",
+        table(head, rows),
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(text))

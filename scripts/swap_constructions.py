@@ -30,6 +30,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from analyzer.report.markdown import table
+
 ROOT = Path(__file__).resolve().parents[1]
 CONSTRUCTIONS = ("paper", "new_order")
 REORDERING = frozenset({"swap", "reorder", "compound"})
@@ -140,23 +142,33 @@ def markdown(rows: Sequence[EventRow], levels: dict[str, str], command: str) -> 
         mine = [r for r in rows if r.case == case]
         tasks = sorted({name for r in mine for name, _ in r.mid_errors})
         unit = UNITS.get(levels[case], "")
-        out += [
-            f"## {case} ({levels[case]} level)",
-            "",
-            "| event window (s) | change | construction | peak abs q̇ (rad/s) | "
-            f"peak abs command ({unit}) | largest step jump ({unit}) | "
-            + " | ".join(f"‖e_{t}‖ mid" for t in tasks)
-            + " | failed steps |",
-            "|---|---|---|---:|---:|---:|" + "---:|" * len(tasks) + "---:|",
+        header = [
+            "event window (s)",
+            "change",
+            "construction",
+            "peak abs q̇ (rad/s)",
+            f"peak abs command ({unit})",
+            f"largest step jump ({unit})",
+            *(f"‖e_{t}‖ mid" for t in tasks),
+            "failed steps",
         ]
+        cells = []
         for r in sorted(mine, key=lambda r: (r.t, CONSTRUCTIONS.index(r.construction))):
             errors = dict(r.mid_errors)
-            cells = " | ".join(f"{errors[t]:.4g}" if t in errors else "—" for t in tasks)
-            out.append(
-                f"| {r.t:g}–{r.end:g} | {r.change} | {r.construction} | {r.peak_dq:.4g} | "
-                f"{r.peak_command:.4g} | {r.peak_jump:.3g} | {cells} | {r.failed_steps} |"
+            cells.append(
+                [
+                    f"{r.t:g}–{r.end:g}",
+                    r.change,
+                    r.construction,
+                    f"{r.peak_dq:.4g}",
+                    f"{r.peak_command:.4g}",
+                    f"{r.peak_jump:.3g}",
+                    *(f"{errors[t]:.4g}" if t in errors else "—" for t in tasks),
+                    r.failed_steps,
+                ]
             )
-        out.append("")
+        align = ["l"] * 3 + ["r"] * (len(header) - 3)  # text, then numbers
+        out += [f"## {case} ({levels[case]} level)", "", table(header, cells, align)]
     return "\n".join(out)
 
 

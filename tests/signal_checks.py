@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import psutil
+from log_helpers import decoded_messages
 from mcap.reader import make_reader
 
 ERROR = 4  # foxglove Log level of an ERROR event
@@ -63,8 +64,8 @@ def check_stopped(folder: Path, sig: int) -> dict:
     with open(folder / "run.mcap", "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None, f"{folder}: run.mcap not indexed"
-        events = [json.loads(m.data) for _, _, m in reader.iter_messages(["/analyzer/events"])]
         states = sum(1 for _ in reader.iter_messages(topics=["/analyzer/state"]))
+    events = [m for _, _, m in decoded_messages(folder / "run.mcap", ["/analyzer/events"])]
     last = events[-1]
     assert last["level"] == ERROR and f"run stopped by {sig.name} at t = " in last["message"]
     metrics = json.loads((folder / "metrics.json").read_text())

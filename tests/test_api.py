@@ -50,7 +50,12 @@ def test_to_dataframe_has_one_row_per_step(runs):
     mem, _, _ = runs
     df = mem.to_dataframe()
     assert len(df) == mem.t.size and df.index.name == "t"
-    np.testing.assert_array_equal(df["command[2]"].to_numpy(), mem.command[:, 2])
+    joints = mem.data.joint_names
+    assert len(joints) == mem.command.shape[1]
+    np.testing.assert_array_equal(df[f"command.{joints[2]}"].to_numpy(), mem.command[:, 2])
+    for key in ("q", "dq", "command"):
+        assert [c for c in df.columns if c.startswith(f"{key}.")] == [f"{key}.{j}" for j in joints]
+    assert not any("[" in c for c in df.columns if c.split(".")[0] in ("q", "dq", "command"))
     np.testing.assert_array_equal(df["ee.error[1]"].to_numpy(), mem.tasks["ee"].error[:, 1])
 
 

@@ -1,14 +1,19 @@
-"""Tests of analyzer.claims: criteria, verdicts, re-measured claims, Kim's QP counts."""
+"""Tests of analyzer.claims: quantities on hand-made runs, criteria, verdicts, re-measured
+claims, Kim's QP counts."""
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from analyzer.case import list_cases, parse_case
 from analyzer.claims import (
+    QUANTITIES,
+    border_crossings,
     check_claims,
     continuity_order,
     criterion_text,
@@ -16,9 +21,11 @@ from analyzer.claims import (
     judge,
     judge_all,
     kim_qp_count,
+    measure_claims,
     remeasure_claims,
 )
 from analyzer.errors import CaseError
+from analyzer.log import RunData, TaskSeries
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -146,3 +153,203 @@ def test_claims_that_need_the_refinement_are_not_failed_without_it():
     assert failing(claim, unjudged) and not failing(claim, unjudged, refined=False)
     other = {**claim, "quantity": "metric"}
     assert failing(other, unjudged, refined=False)
+
+
+# --- every quantity on a hand-made run -------------------------------------------------
+# Five steps, three joints. Each column is chosen so that a plausible slip gives another
+# number: the largest |q0| is a negative sample, the tasks' columns have different minima,
+# the largest |u| of joint 2 is below the largest |u| of all joints.
+
+RAD = 180.0 / math.pi  # deg per rad, written out (not np.degrees)
+
+HAND_Q = np.array(
+    [
+        [0.1, 1.0, -2.0],
+        [-0.5, 1.2, -1.0],
+        [0.3, 0.9, 0.0],
+        [0.2, 1.1, 0.5],
+        [0.0, 1.0, 0.4],
+    ]
+)  # rad
+HAND_DQ = np.array(
+    [
+        [0.0, 0.0, 0.0],
+        [0.1, 0.4, 0.0],
+        [0.0, -0.9, 0.0],
+        [0.0, 0.2, 0.0],
+        [0.0, 0.0, 0.0],
+    ]
+)  # rad/s
+HAND_U = np.array(
+    [
+        [0.1, 0.0, 0.1],
+        [-3.0, 0.0, -2.5],
+        [0.2, 0.0, 1.0],
+        [0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.3],
+    ]
+)  # rad/s
+OBSTACLE = np.array(
+    [
+        [0.30, 0.05, 0.70],
+        [0.25, 0.02, 0.60],
+        [0.18, 0.04, 0.65],
+        [0.22, 0.03, 0.90],
+        [0.27, 0.01, 0.80],
+    ]
+)  # m
+OUTER = np.array([[0.0, 0.0], [0.5, 0.5], [0.8, 1.5], [0.9, 1.9], [1.0, 2.0]])  # m
+INNER_TARGET = np.array([[1.0, 1.0], [2.0, 2.0], [3.0, 4.0], [3.5, 5.0], [4.0, 6.0]])  # m
+# last target - last outer point = (3, 4), |.| = 5: with radius 0.5 the closest point of
+# the circle is (1, 2) + 0.1 (3, 4) = (1.3, 2.4); the inner task ends at (1.6, 2.0),
+# (0.3, -0.4) from it: 0.5 m
+INNER_VALUE = np.array([[0.0, 0.0], [1.0, 1.0], [1.3, 2.4], [1.5, 2.2], [1.6, 2.0]])  # m
+LIMIT_ACTIVATION = np.array([0.0, 0.3, 1.0, 0.0, 0.5])  # on at k = 1, off at 3, on at 4
+HAND_METRICS = {
+    "continuity": {
+        "jump_ratio": 1.7,
+        "refinement": {"events": [{"order": 0.9}, {"order": None}, {"order": 0.4}]},
+    }
+}
+
+
+def task_series(value, target=None, activation=None) -> TaskSeries:
+    value = np.asarray(value, dtype=float)
+    n = value.shape[0]
+    return TaskSeries(
+        level=np.zeros(n, dtype=int),
+        activation=np.ones(n) if activation is None else np.asarray(activation, dtype=float),
+        value=value,
+        target=np.zeros_like(value) if target is None else np.asarray(target, dtype=float),
+        error=np.zeros_like(value),
+        error_norm=np.zeros(n),
+        residual=np.zeros(n),
+        truncated_residual=np.zeros(n),
+    )
+
+
+def hand_run(case: dict | None = None, **tasks: TaskSeries) -> RunData:
+    n = HAND_Q.shape[0]
+    default = {
+        "obstacle": task_series(OBSTACLE),
+        "outer": task_series(OUTER),
+        "inner": task_series(INNER_VALUE, INNER_TARGET),
+        "limit": task_series(np.zeros((n, 1)), activation=LIMIT_ACTIVATION),
+    }
+    return RunData(
+        path=Path("hand/run.mcap"),
+        t=np.arange(n) * 0.01,
+        q=HAND_Q,
+        dq=HAND_DQ,
+        command=HAND_U,
+        step_time_s=np.full(n, 1e-4),
+        qp_count=np.ones(n, dtype=int),
+        found=np.ones(n, dtype=bool),
+        status=["ok"] * n,
+        tasks=default | tasks,
+        stacks=[(("obstacle",),)] * n,
+        events=[],
+        case={"name": "hand"} if case is None else case,
+        environment={},
+        control_level="velocity",
+    )
+
+
+HAND_VALUES = [
+    ("max_abs_joint_deg", {"joint": 0}, 0.5 * RAD),  # |-0.5| > max q0 = 0.3
+    ("max_abs_joint_deg", {"joint": 2}, 2.0 * RAD),  # |-2.0| > max q2 = 0.5
+    ("joint_range_deg", {"joint": 0}, [-0.5 * RAD, 0.3 * RAD]),
+    ("joint_range_deg", {"joint": 1}, [0.9 * RAD, 1.2 * RAD]),
+    ("min_joint", {"joint": 0}, -0.5),
+    ("min_joint", {"joint": 1}, 0.9),
+    ("min_task_value", {"task": "obstacle"}, 0.18),  # column 0 by default
+    ("min_task_value", {"task": "obstacle", "index": 2}, 0.60),
+    ("min_task_value", {"task": "obstacle", "index": 0, "scale": 100.0}, 18.0),
+    ("min_task_value", {"task": "obstacle", "index": 1, "scale": 100.0}, 1.0),
+    ("final_task_value", {"task": "obstacle"}, [0.27, 0.01, 0.80]),
+    ("final_task_value", {"task": "inner"}, [1.6, 2.0]),
+    ("closest_reachable_error", {"outer": "outer", "inner": "inner", "radius": 0.5}, 0.5),
+    # radius 2.5: closest point (1, 2) + 0.5 (3, 4) = (2.5, 4.0), from (1.6, 2.0):
+    # (0.9, 2.0), |.| = sqrt(0.81 + 4)
+    ("closest_reachable_error", {"outer": "outer", "inner": "inner", "radius": 2.5}, 4.81**0.5),
+    ("border_crossings", {"task": "limit"}, 3),
+    ("max_abs_command", {}, 3.0),  # joint 0, negative
+    ("max_abs_command", {"joint": 2}, 2.5),  # |-2.5| > max u2 = 1.0
+    ("max_abs_command", {"joint": 1}, 0.0),
+    ("max_abs_joint_velocity", {"joint": 1}, 0.9),  # |-0.9| > max dq1 = 0.4
+    ("max_abs_joint_velocity", {"joint": 0}, 0.1),
+    ("metric", {"path": "continuity.jump_ratio"}, 1.7),
+    ("continuity_order", {}, 0.4),  # min over the events with an order
+    ("continuity_order", {"stat": "max"}, 0.9),
+]
+
+
+@pytest.mark.parametrize(("quantity", "args", "expected"), HAND_VALUES)
+def test_quantity_on_a_hand_made_run(quantity, args, expected):
+    measured = QUANTITIES[quantity](hand_run(), HAND_METRICS, **args)
+    assert measured == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    assert type(measured) is type(expected)  # plain Python numbers / lists: JSON as they are
+
+
+def test_every_quantity_has_a_hand_made_value():
+    assert {q for q, _, _ in HAND_VALUES} == set(QUANTITIES)
+
+
+@pytest.mark.parametrize(
+    ("activation", "crossings"),
+    [
+        ([0.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.5, 0.0, 0.0], 4),  # two rises, two falls
+        ([1.0, 1.0, 0.0, 0.0, 1.0], 2),  # starts on: a fall, then a rise
+        ([1.0, 0.0, 1.0, 0.0, 1.0, 0.0], 5),
+        ([0.0, 1e-12, 0.0], 2),  # any activation > 0 is on
+        ([0.2, 0.5, 1.0, 0.7], 0),  # moving but never at 0
+        ([0.0, 0.0, 0.0], 0),
+        ([0.7], 0),
+    ],
+)
+def test_border_crossings_count_rises_and_falls(activation, crossings):
+    a = np.asarray(activation)
+    run = hand_run(limit=task_series(np.zeros((a.size, 1)), activation=a))
+    assert border_crossings(run, {}, "limit") == crossings
+
+
+def test_unknown_task_names_the_task_and_the_tasks_of_the_run():
+    with pytest.raises(KeyError, match="'nowhere' not in the run"):
+        QUANTITIES["min_task_value"](hand_run(), {}, task="nowhere")
+
+
+def test_measure_claims_reports_every_claim_with_its_value_or_error():
+    claims = [
+        {
+            "claim": "max angle of joint 1",
+            "quantity": "max_abs_joint_deg",
+            "args": {"joint": 0},
+            "paper": "9.1°",
+            "unit": "deg",
+            "criterion": {"op": "<", "value": 30.0},
+        },
+        {"quantity": "min_task_value", "args": {"task": "obstacle", "index": 2, "scale": 100.0}},
+        {"quantity": "min_task_value", "args": {"task": "gone"}},  # KeyError: kept, not dropped
+        {"quantity": "min_joint", "args": {"joint": 7}},  # IndexError on this log
+        {"quantity": "metric", "args": {"path": "continuity.jump_ratio"}},
+    ]
+    run = hand_run(case={"name": "hand", "paper": {"claims": claims}})
+    first, second, missing, out_of_range, ratio = measure_claims(run, HAND_METRICS)
+    assert first == {
+        "claim": "max angle of joint 1",
+        "quantity": "max_abs_joint_deg",
+        "args": {"joint": 0},
+        "paper": "9.1°",
+        "unit": "deg",
+        "criterion": {"op": "<", "value": 30.0},
+        "measured": pytest.approx(0.5 * RAD, rel=1e-12),
+        "error": "",
+    }
+    assert judge(first).holds is True  # 28.6 deg < 30 deg
+    assert second["claim"] == "min_task_value" and second["paper"] == second["unit"] == ""
+    assert second["measured"] == pytest.approx(60.0) and second["criterion"] == {}
+    assert missing["measured"] is None and missing["error"].startswith("KeyError: ")
+    assert "'gone'" in missing["error"]
+    assert out_of_range["measured"] is None and out_of_range["error"].startswith("IndexError")
+    assert ratio["measured"] == 1.7 and ratio["error"] == ""
+    assert measure_claims(hand_run(), HAND_METRICS) == []  # a case without [paper]

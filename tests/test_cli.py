@@ -148,6 +148,7 @@ def test_reproduce_exit_status_judges_the_claims(tmp_path, order_criterion, rc):
     assert not list(out.glob("refined-*")), "the runs at dt/2 leave no folder behind"
 
 
+@pytest.mark.slow
 def test_stdout_carries_no_qpoases_banner(tmp_path):
     res = analyzer("run", "joint_limit_hqp", "--quiet", "--no-figures", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
@@ -155,6 +156,7 @@ def test_stdout_carries_no_qpoases_banner(tmp_path):
     assert res.stdout.startswith("joint_limit_hqp: ")
 
 
+@pytest.mark.slow
 def test_a_run_into_an_existing_folder_says_it_replaces_it(tmp_path):
     first = analyzer("run", "joint_limit_hqp", "--quiet", "--no-figures", "--out", str(tmp_path))
     assert first.returncode == 0 and "replacing" not in first.stderr

@@ -17,8 +17,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from analyzer import codegen, export
+from analyzer import c_package, codegen, export
 from analyzer.errors import AnalyzerError, ModelError, SolverError
+from analyzer.model.paths import resolve_robot
 
 L1, L2 = 1.0, 0.7  # link lengths of the planar 2-link test arm, m
 QP_OPTIONS = {
@@ -256,7 +257,7 @@ def run_example(folder: Path, *args: float | str) -> dict[tuple[str, str], np.nd
 
 
 def test_exported_package_builds_and_evaluates(tmp_path: Path) -> None:
-    folder = codegen.export_c_package(
+    folder = c_package.export_c_package(
         planar_functions(),
         tmp_path / "pkg",
         package="planar2",
@@ -285,7 +286,7 @@ def test_exported_package_builds_and_evaluates(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def planar_package(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The planar functions exported and built once for the command-line tests."""
-    folder = codegen.export_c_package(
+    folder = c_package.export_c_package(
         planar_functions(), tmp_path_factory.mktemp("planar"), package="planar2", description=""
     )
     make(folder)
@@ -306,7 +307,7 @@ def test_example_rejects_a_bad_command_line(planar_package: Path, args: list[str
 
 def test_example_args_are_checked(tmp_path: Path) -> None:
     with pytest.raises(AnalyzerError, match="qq"):
-        codegen.export_c_package(
+        c_package.export_c_package(
             planar_functions(),
             tmp_path,
             package="p",
@@ -314,7 +315,7 @@ def test_example_args_are_checked(tmp_path: Path) -> None:
             example_args={"qq": [0.0, 0.0]},
         )
     with pytest.raises(AnalyzerError, match="expected 2 numbers, got 3"):
-        codegen.export_c_package(
+        c_package.export_c_package(
             planar_functions(),
             tmp_path,
             package="p",
@@ -327,8 +328,8 @@ def test_exported_qp_package_links_daqp(tmp_path: Path) -> None:
     qp = qp_function("daqp")
     # prefix "qp" + CasADi's internal "daqp_work" == "qp_daqp" + "_work": refused
     with pytest.raises(AnalyzerError, match="clash"):
-        codegen.export_c_package([qp], tmp_path, package="qp", description="")
-    folder = codegen.export_c_package(
+        c_package.export_c_package([qp], tmp_path, package="qp", description="")
+    folder = c_package.export_c_package(
         [qp], tmp_path, package="qpkg", description="An equality-constrained QP."
     )
     assert "-ldaqp" in (folder / "Makefile").read_text()
@@ -341,19 +342,21 @@ def test_exported_qp_package_links_daqp(tmp_path: Path) -> None:
 
 def test_c_tag_gives_casadi_names() -> None:
     for frame in ("panda_link8", "tool-0", "a__b", "_ee_", "link.1"):
-        tag = codegen.c_tag(frame)
+        tag = c_package.c_tag(frame)
         q = ca.SX.sym("q")
         ca.Function(f"fk_{tag}", [q], [q])  # CasADi raises on an invalid name
-    assert codegen.c_tag("tool-0") == "tool_0"
-    assert codegen.c_tag("panda_link8") == "panda_link8"
+    assert c_package.c_tag("tool-0") == "tool_0"
+    assert c_package.c_tag("panda_link8") == "panda_link8"
 
 
 def test_resolve_robot_rejects_unknown_names(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="no_such_robot"):
-        codegen.resolve_robot("no_such_robot")
+        resolve_robot("no_such_robot")
     urdf = tmp_path / "r.urdf"
     urdf.write_text("<robot name='r'/>")
-    assert codegen.resolve_robot(str(urdf)) == urdf
+    assert resolve_robot(str(urdf)) == urdf.resolve()
+    assert resolve_robot("planar3") == resolve_robot("robots/planar3.urdf")  # a shipped name
+    assert resolve_robot("r.urdf", relative_to=tmp_path) == urdf.resolve()  # the case's folder
 
 
 def test_concurrent_processes_share_one_library(cache: Path) -> None:
@@ -387,11 +390,8 @@ def test_concurrent_processes_share_one_library(cache: Path) -> None:
 
 
 def urdf_or_skip(robot: str) -> Path:
-    """robots/<robot>.urdf, or skip while the model room has not shipped it."""
-    path = codegen.REPO_ROOT / "robots" / f"{robot}.urdf"
-    if not path.is_file():
-        pytest.skip(f"{path} not written yet")
-    return path
+    """robots/<robot>.urdf (a shipped robot: a ModelError fails the test)."""
+    return resolve_robot(robot)
 
 
 def urdf_leaves(path: Path) -> set[str]:
@@ -414,7 +414,7 @@ def pinocchio_reference(
     ref: dict[str, np.ndarray] = {}
     for frame in frames:
         fid = model.getFrameId(frame)
-        tag = codegen.c_tag(frame)
+        tag = c_package.c_tag(frame)
         ref[f"fk_{tag}"] = data.oMf[fid].homogeneous
         ref[f"jac_{tag}"] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
@@ -472,7 +472,7 @@ def test_model_functions_compile_to_the_same_numbers(tmp_path: Path) -> None:
     from analyzer.model import RobotModel
 
     model = RobotModel.from_urdf(urdf_or_skip("planar3"))
-    functions = codegen.model_functions(model, ["ee"])
+    functions = c_package.model_functions(model, ["ee"])
     compiled = codegen.compile_functions(functions, "planar3", cache_dir=tmp_path)
     rng = np.random.default_rng(4)
     for _ in range(10):

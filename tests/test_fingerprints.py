@@ -2,6 +2,12 @@
 
 The fingerprints were written by ``python scripts/fingerprint.py`` before the run loop was
 rewritten; a change that moves a shipped number on purpose regenerates them and says why.
+
+Each case runs at full length in memory (:func:`analyzer.fingerprint.case_fingerprint`:
+the loop of ``analyzer run`` without the log, metrics from the same record), one test per
+case so that ``pytest -n 2`` spreads them over both workers. The logged path (MCAP
+written and read back, ``metrics.json``) has its own tests: ``tests/test_api.py`` (in
+memory equals logged), ``tests/test_run.py`` and ``tests/test_log.py``.
 """
 
 from __future__ import annotations
@@ -12,11 +18,11 @@ from pathlib import Path
 import pytest
 
 from analyzer.case import list_cases, load_case
-from analyzer.fingerprint import compare, fingerprint
-from analyzer.log import read_run
+from analyzer.fingerprint import case_fingerprint, case_fingerprints, compare, fingerprint
 
 DATA = Path(__file__).parent / "data" / "fingerprints.json"
 EXPECTED = json.loads(DATA.read_text())
+CASES = {load_case(p).name: p for p in list_cases()}
 
 
 def test_compare_finds_a_moved_number_and_ignores_timings():
@@ -31,21 +37,26 @@ def test_compare_finds_a_moved_number_and_ignores_timings():
 
 
 def test_every_shipped_case_is_covered():
-    assert sorted(EXPECTED) == sorted(load_case(p).name for p in list_cases())
+    assert sorted(EXPECTED) == sorted(CASES)
 
 
-@pytest.fixture(scope="module")
-def reproduced(tmp_path_factory) -> Path:
-    from analyzer.reproduce import reproduce
-
-    out = tmp_path_factory.mktemp("fingerprints")
-    reproduce(out, figures=False, progress=False, refine=False)
-    return out
-
-
-@pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_case_matches_its_fingerprint(reproduced: Path, name: str):
-    metrics = json.loads((reproduced / name / "metrics.json").read_text())
-    actual = fingerprint(read_run(reproduced / name / "run.mcap"), metrics)
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(EXPECTED, key=lambda n: -EXPECTED[n]["steps"]))
+def test_case_matches_its_fingerprint(name: str):
+    actual = case_fingerprint(CASES[name])
     diffs = compare(EXPECTED[name], actual, rtol=1e-9)
     assert not diffs, f"{name}: {len(diffs)} numbers moved, first: {diffs[:5]}"
+
+
+def test_case_fingerprints_in_a_pool_equal_those_made_here():
+    from dataclasses import replace
+
+    short = [
+        replace(load_case(n), duration=0.2) for n in ("joint_limit_hqp", "planar_insertion_idv")
+    ]
+    pooled = case_fingerprints(short, jobs=2, samples=5)
+    assert list(pooled) == [c.name for c in short]  # in the order given, not longest first
+    for case in short:
+        here = case_fingerprint(case, samples=5)
+        assert here["steps"] == case.steps + 1
+        assert compare(here, pooled[case.name], rtol=0.0) == []

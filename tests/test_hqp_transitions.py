@@ -18,7 +18,7 @@ from analyzer.controllers.hqp.transitions import (
     activation_weight,
     build_plan,
     endpoint_violation,
-    schedule_construction,
+    event_construction,
 )
 from analyzer.stack import Stack, level_of, stack_tasks
 
@@ -374,7 +374,7 @@ def test_the_paper_construction_is_exact_at_both_ends_of_every_event_over_four_t
     for old in stacks:
         for new in stacks:
             if old != new:  # raises UnsupportedTransitionError if E1/E2 fail at an endpoint
-                schedule_construction(old, new, "paper")
+                event_construction(old, new, "paper")
 
 
 def test_both_constructions_differ_only_on_reorders_over_three_tasks():
@@ -384,8 +384,8 @@ def test_both_constructions_differ_only_on_reorders_over_three_tasks():
         for new in stacks:
             if old == new:
                 continue
-            paper = schedule_construction(old, new, "paper")
-            other = schedule_construction(old, new, "new_order")
+            paper = event_construction(old, new, "paper")
+            other = event_construction(old, new, "new_order")
             if _reorders(old, new):
                 differing += _canonical(paper) != _canonical(other)
             else:  # insertions, removals, replacements: eq. (11), (13) in both

@@ -80,3 +80,20 @@ def test_no_private_name_is_imported_across_modules():
                     if a.name.startswith("_") and not a.name.startswith("__")
                 ]
     assert not offenders, offenders
+
+
+MAX_LINES = 450
+
+
+def test_no_module_is_long_without_a_stated_reason():
+    """A module over ~450 lines says why in its docstring (a paragraph ``Size: ...``)."""
+    package = Path(__file__).resolve().parents[1] / "analyzer"
+    long = []
+    for path in sorted(package.rglob("*.py")):
+        text = path.read_text()
+        if text.count("\n") <= MAX_LINES:
+            continue
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        if "\nSize: " not in "\n" + doc:
+            long.append(f"{path.relative_to(package.parent)} ({text.count(chr(10))} lines)")
+    assert not long, f"modules over {MAX_LINES} lines without a 'Size:' reason: {long}"

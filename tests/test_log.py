@@ -1,4 +1,6 @@
-"""Tests of analyzer.log: a synthetic run written by RunLogger, read back by mcap and read_run."""
+"""Tests of analyzer.log: a synthetic run written by RunLogger (through RunLogger.write_steps,
+as the run loop writes), read back by the official ``mcap`` reader (every message decoded
+through the schemas in the file) and by read_run."""
 
 from __future__ import annotations
 
@@ -12,13 +14,18 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from foxglove import messages as fm
+from log_helpers import write_step
 from mcap.reader import make_reader
 
 from analyzer.errors import AnalyzerError, ModelError
-from analyzer.log import TOPICS, RunLogger, environment_info, read_run
-from analyzer.log.foxglove import obstacle_entity, quaternion_from_matrix
-from analyzer.log.reader import decode_metadata_value
-from analyzer.log.writer import _sigint_deferred, metadata_value
+from analyzer.log import TOPICS, RunLogger, read_run
+from analyzer.log.foxglove import entity, obstacle_entity, quaternion_from_matrix
+from analyzer.log.reader import LogDecoders, decode_metadata_value, protobuf_class
+from analyzer.log.schemas import LOG_LEVELS
+from analyzer.log.writer import metadata_value
+from analyzer.provenance import environment_info
+from analyzer.signals import sigint_deferred
 
 DT = 1e-3  # s
 STEPS = 300
@@ -131,14 +138,15 @@ def make_logger(path: Path, urdf: Path | None, **kw) -> RunLogger:
         link_names=LINKS,
         link_poses=fake_poses,
         visuals=VISUALS,
-        extra_entities=[{"id": "marker", "frame_id": "world", "metadata": {"kind": "test"}}],
+        extra_entities=[entity("marker", "world", metadata={"kind": "test"})],
         **kw,
     )
 
 
 def log_step(log: RunLogger, k: int) -> bool:
     t = k * DT
-    return log.step(
+    return write_step(
+        log,
         t=t,
         q=q_of(k),
         dq=np.zeros(2),
@@ -173,11 +181,22 @@ def run_file(tmp_path_factory, urdf) -> tuple[Path, list[bool], RunLogger]:
     return path, oks, log
 
 
+def decoded(msg):
+    """An SDK message object decoded back through its own protobuf schema."""
+    schema = type(msg).get_schema()
+    return protobuf_class(schema.name, schema.data).FromString(msg.encode())
+
+
 def read_all(path: Path):
+    """Summary, (topic, schema, message, decoded message) in file order, metadata,
+    attachments, read by the ``mcap`` reader with the decoders of the file's schemas."""
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, decoder_factories=[LogDecoders()])
         summary = reader.get_summary()
-        msgs = [(ch.topic, sc, m) for sc, ch, m in reader.iter_messages(log_time_order=False)]
+        msgs = [
+            (ch.topic, sc, m, d)
+            for sc, ch, m, d in reader.iter_decoded_messages(log_time_order=False)
+        ]
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         atts = list(reader.iter_attachments())
     return summary, msgs, meta, atts
@@ -250,52 +269,59 @@ def test_schema_checker_catches_errors():
     assert schema_errors(schema, {**good, "qp_count": 1.5})
     assert schema_errors(schema, {k: v for k, v in good.items() if k != "found"})
     assert schema_errors(schema, {**good, "timestamp": {"sec": 0, "nsec": 10**9}})
-    assert schema_errors(TOPICS["events"].schema, {"level": 7}, strict=True)
+    assert schema_errors(TOPICS["state"].schema, {"level": "velocity"}, strict=True)
+    with pytest.raises(ValueError, match="protobuf"):
+        _ = TOPICS["events"].schema
 
 
 # ---------------------------------------------------------------- the synthetic run
-def test_schemas_are_jsonschema_with_foxglove_names(run_file):
+def test_schemas_json_for_ours_protobuf_for_foxglove_types(run_file):
     summary, _, _, _ = read_all(run_file[0])
     by_name = {s.name: s for s in summary.schemas.values()}
-    expected = {
-        "analyzer.State",
-        "analyzer.Tasks",
-        "analyzer.SolverStats",
-        "foxglove.Log",
-        "foxglove.FrameTransforms",
-        "foxglove.SceneUpdate",
-    }
-    assert set(by_name) == expected
-    for s in by_name.values():
-        assert s.encoding == "jsonschema"
-        schema = json.loads(s.data)
-        assert schema["type"] == "object" and schema["title"] == s.name
+    sdk = {"foxglove.Log": fm.Log, "foxglove.FrameTransforms": fm.FrameTransforms}
+    sdk["foxglove.SceneUpdate"] = fm.SceneUpdate
+    assert set(by_name) == {"analyzer.State", "analyzer.Tasks", "analyzer.SolverStats", *sdk}
+    for name, s in by_name.items():
+        if name.startswith("analyzer."):
+            assert s.encoding == "jsonschema"
+            schema = json.loads(s.data)
+            assert schema["type"] == "object" and schema["title"] == s.name
+            assert s.data.decode() == next(
+                t.schema_json for t in TOPICS.values() if t.schema_name == name
+            )
+        else:  # the SDK's official schema, a FileDescriptorSet holding the type
+            assert s.encoding == "protobuf"
+            assert s.data == sdk[name].get_schema().data
+            assert protobuf_class(name, s.data).DESCRIPTOR.full_name == name
     for ch in summary.channels.values():
-        assert ch.message_encoding == "json"
+        topic = next(t for t in TOPICS.values() if t.topic == ch.topic)
+        assert ch.message_encoding == topic.message_encoding
+        assert ch.message_encoding == (
+            "json"
+            if ch.topic.startswith("/analyzer/") and ch.topic != "/analyzer/events"
+            else "protobuf"
+        )
     topics = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
     assert topics == {t.topic: t.schema_name for t in TOPICS.values()}
-    own = [json.loads(by_name[n].data) for n in expected if n.startswith("analyzer.")]
+    own = [json.loads(s.data) for n, s in by_name.items() if n.startswith("analyzer.")]
     optional = {"first_call", "qp_retries", "violated_levels"}  # added later: older logs lack them
     assert all(set(s["required"]) == set(s["properties"]) - optional for s in own)
-    log_levels = json.loads(by_name["foxglove.Log"].data)["properties"]["level"]["oneOf"]
-    assert {a["title"]: a["const"] for a in log_levels} == {
-        "UNKNOWN": 0,
-        "DEBUG": 1,
-        "INFO": 2,
-        "WARNING": 3,
-        "ERROR": 4,
-        "FATAL": 5,
-    }
+    levels = protobuf_class("foxglove.Log", by_name["foxglove.Log"].data).Level
+    assert dict(levels.items()) == LOG_LEVELS
 
 
-def test_every_message_is_valid_json_against_its_schema(run_file):
+def test_every_message_decodes_through_the_schemas_in_the_file(run_file):
     _, msgs, _, _ = read_all(run_file[0])
     schemas = {}
-    for topic, sc, m in msgs:
-        schema = schemas.setdefault(sc.name, json.loads(sc.data))
-        value = strict_json(m.data)
-        errs = schema_errors(schema, value, topic, strict=True)
-        assert errs == [], errs[:5]
+    for topic, sc, m, d in msgs:
+        if sc.encoding == "jsonschema":
+            schema = schemas.setdefault(sc.name, json.loads(sc.data))
+            assert d == strict_json(m.data)
+            errs = schema_errors(schema, d, topic, strict=True)
+            assert errs == [], errs[:5]
+        else:  # protobuf: the bytes are exactly the decoded message's encoding
+            assert type(d).DESCRIPTOR.full_name == sc.name
+            assert d.SerializeToString() == m.data
         assert m.publish_time == m.log_time
 
 
@@ -303,7 +329,7 @@ def test_message_counts_and_shared_log_times(run_file):
     summary, msgs, _, _ = read_all(run_file[0])
     counts = {}
     times: dict[str, list[int]] = {}
-    for topic, _, m in msgs:
+    for topic, _, m, _ in msgs:
         counts[topic] = counts.get(topic, 0) + 1
         times.setdefault(topic, []).append(m.log_time)
     n_tf = len(range(0, STEPS, 10))  # 100 Hz of simulated time at dt = 1 ms
@@ -327,7 +353,7 @@ def test_message_counts_and_shared_log_times(run_file):
 
 def test_state_message_fields_match_the_step(run_file):
     _, msgs, _, _ = read_all(run_file[0])
-    states = sorted((m.log_time, strict_json(m.data)) for t, _, m in msgs if t == "/analyzer/state")
+    states = sorted((m.log_time, d) for t, _, m, d in msgs if t == "/analyzer/state")
     for k in (0, 17, 299):
         ns, s = states[k]
         assert s["timestamp"] == {"sec": ns // 10**9, "nsec": ns % 10**9}
@@ -337,82 +363,68 @@ def test_state_message_fields_match_the_step(run_file):
 
 
 def test_non_finite_gives_false_and_null(run_file):
-    path, oks, log = run_file
+    path, oks, _ = run_file
     assert [k for k, ok in enumerate(oks) if not ok] == [BAD_STEP]
-    assert log.last_sanitised == ()  # the last step was clean
     _, msgs, _, _ = read_all(path)
     raw = [
-        m for t, _, m in msgs if t == "/analyzer/state" and m.log_time == round(BAD_STEP * DT * 1e9)
+        m
+        for t, _, m, _ in msgs
+        if t == "/analyzer/state" and m.log_time == round(BAD_STEP * DT * 1e9)
     ]
     assert strict_json(raw[0].data)["command"] == [None, 1.0]
-    for _, _, m in msgs:
-        assert b"NaN" not in m.data and b"Infinity" not in m.data
-
-
-def test_sanitised_paths_are_reported(tmp_path):
-    with make_logger(tmp_path / "run.mcap", None) as log:
-        tasks = task_records(0)
-        tasks[1]["error"] = [math.inf, 0.0]
-        ok = log.step(
-            t=0.0,
-            q=[0.0, 0.0],
-            dq=[0.0, math.nan],
-            command=[0.0, 0.0],
-            level="velocity",
-            tasks=tasks,
-            stack=[["ee"]],
-            step_time_s=1e-5,
-            qp_count=1,
-            status="ok",
-            found=True,
-        )
-    assert not ok
-    assert set(log.last_sanitised) == {"state.dq[1]", "tasks.tasks[1].error[0]"}
+    for _, sc, m, _ in msgs:
+        if sc.encoding == "jsonschema":
+            assert b"NaN" not in m.data and b"Infinity" not in m.data
 
 
 def test_tf_transforms_match_the_link_poses(run_file):
     _, msgs, _, _ = read_all(run_file[0])
-    tfs = sorted((m.log_time, strict_json(m.data)) for t, _, m in msgs if t == "/tf")
+    tfs = sorted(((m.log_time, d) for t, _, m, d in msgs if t == "/tf"), key=lambda x: x[0])
     ns, msg = tfs[7]
     k = round(ns * 1e-9 / DT)
     poses = fake_poses(q_of(k))
-    children = [tr["child_frame_id"] for tr in msg["transforms"]]
+    children = [tr.child_frame_id for tr in msg.transforms]
     assert children == ["base", "l1", "l2"]  # the 'world' link is not its own child
-    for tr in msg["transforms"]:
-        assert tr["parent_frame_id"] == "world"
-        assert tr["timestamp"] == {"sec": ns // 10**9, "nsec": ns % 10**9}
-        T = poses[tr["child_frame_id"]]
-        r = tr["rotation"]
-        R = pin.Quaternion(r["w"], r["x"], r["y"], r["z"]).toRotationMatrix()
+    for tr in msg.transforms:
+        assert tr.parent_frame_id == "world"
+        assert tr.timestamp.ToNanoseconds() == ns
+        T = poses[tr.child_frame_id]
+        r = tr.rotation
+        R = pin.Quaternion(r.w, r.x, r.y, r.z).toRotationMatrix()
         np.testing.assert_allclose(R, T[:3, :3], atol=1e-12)
-        p = tr["translation"]
-        np.testing.assert_allclose([p["x"], p["y"], p["z"]], T[:3, 3], atol=1e-15)
+        p = tr.translation
+        np.testing.assert_allclose([p.x, p.y, p.z], T[:3, 3], atol=1e-15)
+
+
+def xyz(v) -> list[float]:
+    return [v.x, v.y, v.z]
 
 
 def test_scene_built_from_visuals(run_file, urdf):
     _, msgs, _, _ = read_all(run_file[0])
-    (scene,) = [strict_json(m.data) for t, _, m in msgs if t == "/scene"]
-    assert scene["deletions"] == []
-    ents = {e["id"]: e for e in scene["entities"]}
+    (scene,) = [d for t, _, _, d in msgs if t == "/scene"]
+    assert list(scene.deletions) == []
+    ents = {e.id: e for e in scene.entities}
     assert set(ents) == {"visual/base", "visual/l1", "visual/l2", "marker"}
     base, l1, l2 = ents["visual/base"], ents["visual/l1"], ents["visual/l2"]
-    assert base["frame_id"] == "base" and base["frame_locked"] is True
-    assert base["lifetime"] == {"sec": 0, "nsec": 0}
-    assert base["cubes"][0]["size"] == {"x": 0.2, "y": 0.3, "z": 0.1}
-    assert base["cubes"][0]["color"] == {"r": 1.0, "g": 0.0, "b": 0.0, "a": 1.0}
-    assert base["cubes"][0]["pose"]["position"]["z"] == pytest.approx(-0.05)
-    cyl = l1["cylinders"][0]
-    assert cyl["size"] == pytest.approx({"x": 0.04, "y": 0.04, "z": L1})
-    o = cyl["pose"]["orientation"]
-    R = pin.Quaternion(o["w"], o["x"], o["y"], o["z"]).toRotationMatrix()
+    assert base.frame_id == "base" and base.frame_locked is True
+    assert base.lifetime.ToNanoseconds() == 0
+    assert xyz(base.cubes[0].size) == pytest.approx([0.2, 0.3, 0.1])
+    c = base.cubes[0].color
+    assert [c.r, c.g, c.b, c.a] == [1.0, 0.0, 0.0, 1.0]
+    assert base.cubes[0].pose.position.z == pytest.approx(-0.05)
+    cyl = l1.cylinders[0]
+    assert xyz(cyl.size) == pytest.approx([0.04, 0.04, L1])
+    o = cyl.pose.orientation
+    R = pin.Quaternion(o.w, o.x, o.y, o.z).toRotationMatrix()
     np.testing.assert_allclose(R, rot_z(0.3)[:3, :3], atol=1e-12)
-    assert l2["spheres"][0]["size"] == pytest.approx({"x": 0.08, "y": 0.08, "z": 0.08})
-    mesh = l2["models"][0]
-    assert mesh["url"] == (urdf.parent / "meshes" / "l2.stl").resolve().as_uri()
-    assert mesh["media_type"] == "model/stl" and mesh["data"] == ""
-    assert mesh["scale"] == {"x": 0.001, "y": 0.001, "z": 0.001}
-    assert mesh["override_color"] is False
-    assert ents["marker"]["metadata"] == [{"key": "kind", "value": "test"}]
+    assert xyz(l2.spheres[0].size) == pytest.approx([0.08, 0.08, 0.08])
+    mesh = l2.models[0]
+    assert mesh.url == (urdf.parent / "meshes" / "l2.stl").resolve().as_uri()
+    assert mesh.media_type == "model/stl" and mesh.data == b""
+    assert xyz(mesh.scale) == pytest.approx([0.001, 0.001, 0.001])
+    assert mesh.override_color is False
+    assert [(kv.key, kv.value) for kv in ents["marker"].metadata] == [("kind", "test")]
 
 
 def test_chunks_are_zstd_and_indexed(run_file):
@@ -470,6 +482,7 @@ def test_read_run_round_trip(run_file):
     assert run.case["schedule"] == CASE["schedule"] and run.case["tricky"] == "123"
     assert run.case["paper"]["inf"] == math.inf and run.case["flag"] is True
     assert run.environment["cores"] == environment_info()["cores"]
+    assert run.events[0].message == "insertion: ee -> ee < posture"
     assert run.control_level == "velocity" and run.name == "synthetic"
     assert run.attachments == ("fake_arm.urdf",)
     assert log.log_time_s > 0.0 and log.steps == STEPS
@@ -485,7 +498,7 @@ def test_crash_leaves_an_indexed_file(tmp_path, exc):
         raise exc
     summary, msgs, _, _ = read_all(path)
     assert summary is not None and summary.chunk_indexes  # finished: summary and index
-    assert sum(1 for t, _, _ in msgs if t == "/analyzer/state") == n
+    assert sum(1 for t, _, _, _ in msgs if t == "/analyzer/state") == n
     run = read_run(path)
     assert run.complete and run.steps == n
     np.testing.assert_allclose(run.t, np.arange(n) * DT, atol=1e-12)
@@ -527,20 +540,6 @@ def test_errors_name_what_is_wrong(tmp_path):
     with log:
         with pytest.raises(ValueError, match="level"):
             log.event(0.0, "x", level="LOUD")
-        with pytest.raises(ValueError, match="missing"):
-            log.step(
-                t=0.0,
-                q=[0.0, 0.0],
-                dq=[0.0, 0.0],
-                command=[0.0, 0.0],
-                level="velocity",
-                tasks=[{"name": "ee"}],
-                stack=[],
-                step_time_s=0.0,
-                qp_count=0,
-                status="ok",
-                found=True,
-            )
         with pytest.raises(ValueError, match="t: expected"):
             log.event(-1.0, "before the start")
     assert read_run(tmp_path / "y.mcap").steps == 0
@@ -563,25 +562,21 @@ def test_quaternion_matches_pinocchio():
 
 
 def test_obstacle_entities():
-    s = obstacle_entity({"name": "ball", "center": [1.0, 2.0, 3.0], "radius": 0.1})
-    assert s["id"] == "obstacle/ball" and s["frame_id"] == "world"
-    assert s["spheres"][0]["size"] == pytest.approx({"x": 0.2, "y": 0.2, "z": 0.2})
-    assert s["spheres"][0]["pose"]["position"] == {"x": 1.0, "y": 2.0, "z": 3.0}
-    assert s["spheres"][0]["color"]["a"] < 1.0 and s["cylinders"] == []
+    s = decoded(obstacle_entity({"name": "ball", "center": [1.0, 2.0, 3.0], "radius": 0.1}))
+    assert s.id == "obstacle/ball" and s.frame_id == "world"
+    assert xyz(s.spheres[0].size) == pytest.approx([0.2, 0.2, 0.2])
+    assert xyz(s.spheres[0].pose.position) == [1.0, 2.0, 3.0]
+    assert 0.0 < s.spheres[0].color.a < 1.0 and list(s.cylinders) == []
     p0, p1 = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.3, 0.4])
     geometry = {"name": "bar", "kind": "capsule", "center": p0, "center_end": p1, "radius": 0.05}
-    c = obstacle_entity(geometry)
-    (cyl,) = c["cylinders"]
-    assert cyl["size"]["z"] == pytest.approx(0.5)
-    o = cyl["pose"]["orientation"]
-    R = pin.Quaternion(o["w"], o["x"], o["y"], o["z"]).toRotationMatrix()
+    c = decoded(obstacle_entity(geometry))
+    (cyl,) = c.cylinders
+    assert cyl.size.z == pytest.approx(0.5)
+    o = cyl.pose.orientation
+    R = pin.Quaternion(o.w, o.x, o.y, o.z).toRotationMatrix()
     np.testing.assert_allclose(R[:, 2], (p1 - p0) / 0.5, atol=1e-12)
-    pos = cyl["pose"]["position"]
-    np.testing.assert_allclose([pos["x"], pos["y"], pos["z"]], 0.5 * (p0 + p1))
-    assert len(c["spheres"]) == 2
-    schema = TOPICS["scene"].schema["properties"]["entities"]["items"]
-    assert schema_errors(schema, s, strict=True) == []
-    assert schema_errors(schema, c, strict=True) == []
+    np.testing.assert_allclose(xyz(cyl.pose.position), 0.5 * (p0 + p1))
+    assert len(c.spheres) == 2
     with pytest.raises(ValueError, match="radius"):
         obstacle_entity({"name": "x", "center": [0, 0, 0]})
     with pytest.raises(ValueError, match="center"):
@@ -624,7 +619,7 @@ def test_metadata_of_non_json_types_is_stored_as_text():
 
 def test_sigint_is_deferred_to_the_end_of_the_block():
     done = []
-    with pytest.raises(KeyboardInterrupt), _sigint_deferred():
+    with pytest.raises(KeyboardInterrupt), sigint_deferred():
         signal.raise_signal(signal.SIGINT)
         done.append("after the signal")  # still runs: the signal waits for the block end
     assert done == ["after the signal"]
@@ -639,8 +634,6 @@ def test_not_an_mcap_file(tmp_path):
 
 
 def test_meshes_that_resolve_locally_are_embedded(tmp_path, monkeypatch):
-    import base64
-
     from analyzer.log.foxglove import resolve_mesh, visual_primitive
 
     pkg = tmp_path / "ws" / "my_robot_description"
@@ -654,10 +647,12 @@ def test_meshes_that_resolve_locally_are_embedded(tmp_path, monkeypatch):
     assert resolve_mesh("package://other/x.stl", urdf_dir) is None
     monkeypatch.setenv("ROS_PACKAGE_PATH", str(tmp_path / "ws"))
     assert resolve_mesh(ref, tmp_path / "elsewhere") == pkg / "meshes" / "base.stl"
-    kind, prim = visual_primitive(FakeVisual("l", np.eye(4), "mesh", (), mesh=ref), urdf_dir)
-    assert kind == "models" and prim["url"] == ref and prim["media_type"] == "model/stl"
-    assert base64.b64decode(prim["data"]) == (pkg / "meshes" / "base.stl").read_bytes()
+    kind, model = visual_primitive(FakeVisual("l", np.eye(4), "mesh", (), mesh=ref), urdf_dir)
+    prim = decoded(model)
+    assert kind == "models" and prim.url == ref and prim.media_type == "model/stl"
+    assert prim.data == (pkg / "meshes" / "base.stl").read_bytes()
     _, missing = visual_primitive(
         FakeVisual("l", np.eye(4), "mesh", (), mesh="package://other/x.stl"), urdf_dir
     )
-    assert missing["data"] == "" and missing["url"] == "package://other/x.stl"
+    missing = decoded(missing)
+    assert missing.data == b"" and missing.url == "package://other/x.stl"

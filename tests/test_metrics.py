@@ -19,6 +19,7 @@ from analyzer.metrics import (
     failed_steps,
     timing_metrics,
 )
+from analyzer.metrics.continuity import jump_ratio
 
 DT = 0.01  # s
 K = 301  # steps: t = 0 .. 3 s
@@ -143,6 +144,38 @@ def test_degenerate_ratios():
     assert c["jump_ratio"] is None and "constant" in c["jump_ratio_reason"]
     c = compute_metrics(make_run(ramp(), schedule=stack_change(0.0 + DT, 3.0)))["continuity"]
     assert c["jump_ratio"] is None and "outside" in c["jump_ratio_reason"]
+
+
+def test_jump_ratio_divides_by_the_99th_percentile_of_uneven_outside_jumps():
+    # 0, 1, 4, ..., 81 outside (shuffled, one failed step): the 99th percentile with linear
+    # interpolation sits at rank 9 * 0.99 = 8.91 of the sorted ten, 64 + 0.91 (81 - 64)
+    outside = np.array([49.0, 0.0, 81.0, 4.0, np.nan, 64.0, 1.0, 36.0, 9.0, 25.0, 16.0])
+    p99 = 64.0 + 0.91 * 17.0
+    ratio, reason = jump_ratio(np.array([3.0, 2.0 * p99, np.nan]), outside, True)
+    assert ratio == pytest.approx(2.0, rel=1e-12) and reason is None
+    # 101 outside jumps 0.01 .. 1.01: rank 100 * 0.99 = 99, the second largest, 1.00
+    outside = 0.01 * np.random.default_rng(3).permutation(np.arange(1, 102))
+    ratio, _ = jump_ratio(np.array([0.5, 2.0]), outside, True)
+    assert ratio == pytest.approx(2.0 / 1.00, rel=1e-12)
+
+
+def test_jump_ratio_of_a_run_with_a_few_large_jumps_outside():
+    jumps = np.full(K - 1, 0.01)  # jumps[j] = |u_{j+1} - u_j|, dated t_{j+1}
+    big = {10: 0.05, 30: 0.06, 200: 0.07, 250: 0.08, 299: 0.09}  # outside [1.0, 1.2]
+    for j, height in big.items():
+        jumps[j] = height
+    jumps[110] = 0.5  # t = 1.11 s, inside
+    signs = np.where(np.arange(K - 1) % 3 == 0, -1.0, 1.0)
+    u = np.zeros((K, 2))
+    u[1:, 0] = np.cumsum(signs * jumps)
+    c = compute_metrics(make_run(u, schedule=stack_change(1.0, 0.0)))["continuity"]
+    # inside: the jumps with t_k in [1.0, 1.2 + DT] (interval [t_{k-1}, t_k] overlaps the
+    # window), k = 100..121: 22 of them; outside 278, sorted: 273 x 0.01, 0.05, ..., 0.09.
+    # The 99th percentile sits at rank 277 * 0.99 = 274.23: 0.06 + 0.23 (0.07 - 0.06)
+    p99 = 0.06 + 0.23 * 0.01
+    assert c["jump_ratio"] == pytest.approx(0.5 / p99, rel=1e-9)
+    assert c["events"][0]["max_jump"] == pytest.approx(0.5)
+    assert c["max_command_jump_t"] == pytest.approx(1.11)
 
 
 def test_activation_events_and_merging():

@@ -365,7 +365,7 @@ def test_unknown_frame_names_the_closest_and_the_leaf_frames():
 
 @pytest.mark.parametrize("robot", ["panda", "planar3"])
 def test_leaf_frame_names_equal_the_codegen_default_frames(robot):
-    from analyzer.codegen import leaf_frames
+    from analyzer.c_package import leaf_frames
 
     model = RobotModel.from_urdf(ROOT / "robots" / f"{robot}.urdf")
     assert model.leaf_frame_names == leaf_frames(model)

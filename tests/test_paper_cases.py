@@ -16,6 +16,7 @@ from analyzer.case import parse_case
 from analyzer.simulation import run_case
 
 ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow  # the shipped cases at full length (at 500 Hz)
 
 
 def run(name: str, tmp_path: Path, dt: float = 0.002):

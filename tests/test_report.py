@@ -7,12 +7,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from log_helpers import write_step
 from matplotlib.image import imread
 
 from analyzer.log import RunLogger, read_run
 from analyzer.metrics import compute_metrics
 from analyzer.report import compare_table, format_metrics_summary, write_figures
 from analyzer.report.figures import DPI, FIGSIZE
+from analyzer.sweep.report import (
+    COINCIDE_TOL,
+    MARKERS,
+    coincidence_note,
+    coinciding,
+    line_style,
+    lines,
+    short_labels,
+    spans_decade,
+)
+from analyzer.sweep.spec import load_spec
+from analyzer.sweep.table import read_rows
 
 DT = 0.01  # s
 STEPS = 201
@@ -75,7 +88,8 @@ def log_run(path: Path, *, jump: float, joint_names: list[str] | None = None) ->
                     "truncated_residual": None,
                 },
             ]
-            ok = log.step(
+            ok = write_step(
+                log,
                 t=t,
                 q=[math.sin(t), math.cos(t)],
                 dq=[0.0, 0.0],
@@ -161,7 +175,15 @@ def test_compare_table(runs):
     ratio = metrics["abrupt"]["continuity"]["jump_ratio"]
     assert rows["jump ratio"][1] == f"{ratio:.3g}"
     assert rows["max priority violation"][1] == "0.05 (ee)"
-    assert rows["QPs per step"] == ["1-2", "1-2"]
+    assert rows["solves per step"] == ["1-2", "1-2"]  # these metrics name no controller
+    for controller, unit in [
+        ("hqp", "QPs"),
+        ("idv", "cascades"),
+        ("continuous_inverse", "cascades"),
+    ]:
+        named = {**metrics["smooth"], "case": {"controller": controller}}
+        line = next(ln for ln in compare_table({"x": named}).splitlines() if "solves" in ln)
+        assert line.split("|")[2].strip() == f"1-2 {unit}"
     med = metrics["smooth"]["timing"]["median_s"] * 1e6
     assert rows["median step time [µs]"][0] == f"{med:.1f}"
 
@@ -312,3 +334,74 @@ def test_an_outside_legend_of_many_curves_stays_in_the_figure(tmp_path):
         assert box.x0 > ax.get_window_extent().x1  # beside the curves, not over them
     with pytest.raises(ValueError, match="max_points"):
         envelope(t, t, 3)
+
+
+X = [0.05, 0.1, 0.2, 0.5, 1.0]
+
+
+def test_coinciding_lines_within_a_fraction_of_the_panel_span():
+    base = [10.0, 12.0, 15.0, 13.0, 20.0]  # span of the panel: 10 .. 30 below
+    span = 30.0 - 10.0
+    near = [y + 0.5 * COINCIDE_TOL * span for y in base]
+    off = [y + 2.0 * COINCIDE_TOL * span for y in base]
+    far = [30.0, 25.0, 20.0, 15.0, 10.0]
+    data = {"a": (X, base), "b": (X, off), "c": (X, near), "d": (X, far), "e": (X, list(base))}
+    assert coinciding(data) == [("a", "c", "e")]
+    assert coinciding({"a": (X, base), "d": (X, far)}) == []
+    assert coinciding({"a": (X, base), "shifted": ([x * 2 for x in X], base)}) == []
+    assert coinciding({"a": (X, base), "short": (X[:4], base[:4])}) == []
+
+
+def test_coinciding_on_a_log_axis_compares_log_values():
+    # 1 % in value is 0.0043 in log10, far below 1 % of 3 decades (0.03): coincide
+    a = [1e-3, 1e-2, 1e-1, 1.0, 1e0]
+    b = [y * 1.01 for y in a]
+    c = [y * 2.0 for y in a]  # 0.30 in log10: apart
+    assert coinciding({"a": (X, a), "b": (X, b), "c": (X, c)}, log=True) == [("a", "b")]
+    # a factor 2 on small values: apart on a log axis, within 1 % of a linear span of ~1
+    small, doubled = [1e-3, 5e-3, 1.0], [2e-3, 1e-2, 1.0]
+    assert coinciding({"a": (X[:3], small), "c": (X[:3], doubled)}) == [("a", "c")]
+    assert coinciding({"a": (X[:3], small), "c": (X[:3], doubled)}, log=True) == []
+    # a value <= 0 is not drawn on a log axis: it matches only another such value
+    zero_a, zero_b = [1e-3, 0.0, 1e-1], [1e-3, 0.0, 1e-1]
+    assert coinciding({"a": (X[:3], zero_a), "b": (X[:3], zero_b)}, log=True) == [("a", "b")]
+    assert coinciding({"a": (X[:3], zero_a), "b": (X[:3], [1e-3, 1e-5, 1e-1])}, log=True) == []
+
+
+def test_coincidence_note_and_line_styles():
+    labels = ["controller=idv, transition=idv", "controller=hqp, transition=hqp", "dt=0.001"]
+    names = short_labels(labels)
+    assert list(names.values()) == ["idv", "hqp", "0.001"]
+    ambiguous = ["a=1, b=2", "c=1, d=2"]  # both read "1/2": the labels stay
+    assert short_labels(ambiguous) == {lb: lb for lb in ambiguous}
+    note = coincidence_note([tuple(labels[:2])], names)
+    assert note == "idv = hqp (lines coincide)"
+    assert coincidence_note([], names) == ""
+    styles = [line_style(i) for i in range(len(MARKERS))]
+    assert len({s["marker"] for s in styles}) == len(MARKERS)
+    assert len({(s["marker"], s["ls"]) for s in styles}) == len(MARKERS)
+    assert all(s["mfc"] == "none" for s in styles)  # hollow: markers on one point all show
+
+
+SWEEPS = Path(__file__).resolve().parents[1] / "results" / "sweeps"
+
+
+@pytest.mark.skipif(
+    not (SWEEPS / "planar_insertion_duration_method" / "sweep.json").is_file(),
+    reason="no committed sweep",
+)
+def test_the_duration_method_sweep_draws_coinciding_methods():
+    """The three methods of the committed sweep give the same largest in-window jump to
+    3-4 digits (the lines coincide), but not the same step time."""
+    root = Path(__file__).resolve().parents[1]
+    spec = load_spec(root / "sweeps" / "planar_insertion_duration_method.toml")
+    rows = list(read_rows(SWEEPS / spec.name).values())
+    key = "schedule.1.duration"
+
+    def groups(metric):
+        data = lines(key, spec.keys, rows, metric, (key,))
+        return coinciding(data, log=spans_decade([y for _, ys in data.values() for y in ys]))
+
+    (group,) = groups("sweep.window_max_jump")
+    assert sorted(short_labels(group).values()) == ["hqp", "idv", "linear"]
+    assert groups("sweep.median_step_time_s") == []

@@ -13,14 +13,8 @@ import pytest
 
 from analyzer.case import parse_case
 from analyzer.errors import CaseError
-from analyzer.reproduce import (
-    _run_one,
-    add_refinement,
-    build_report,
-    claim_failures,
-    refined_case,
-    write_report,
-)
+from analyzer.report.reproduction import build_report, claim_failures
+from analyzer.reproduce import _run_one, add_refinement, refined_case, write_report
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
@@ -77,7 +71,7 @@ def test_report_quotes_claims_and_metrics(tmp_path):
     text = build_report(tmp_path, ["x"])
     assert "## Kim et al. 2019" in text
     assert (
-        "| x | max joint (Kim 2019 Fig. 7) | 9.1 deg | max |q1| ≤ 10 deg (limit) | 8.25 deg | "
+        "| x | max joint (Kim 2019 Fig. 7) | 9.1 deg | max \\|q1\\| ≤ 10 deg (limit) | 8.25 deg | "
         "**holds** |" in text
     )
     assert "| continuity order (min over events) ≥ 0.8 | 0.5 | **does not hold** |" in text

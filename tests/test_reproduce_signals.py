@@ -16,6 +16,13 @@ from pathlib import Path
 import psutil
 import pytest
 from signal_checks import check_no_survivors, check_stopped, stop, wait_until_ready
+from test_workers import (
+    GRACE_S,
+    alive_after,
+    check_recoverable,
+    logged_a_chunk,
+    sigint_twice_while_stuck,
+)
 
 from analyzer.errors import ReproductionInterrupted
 from analyzer.reproduce import DONE, NOT_RUN, STOPPED, interruption
@@ -104,6 +111,24 @@ def test_pool_with_an_idle_worker_stops_on_a_group_sigterm(tmp_path):
     check_stopped(out / "long_a", signal.SIGTERM)
     assert json.loads((out / "short" / "metrics.json").read_text())["complete"] is True
     check_no_report_and_no_survivors(out, children)
+
+
+def test_a_second_sigint_kills_the_workers_and_leaves_recoverable_logs(tmp_path):
+    """--jobs 2, both workers stuck mid-run (once they logged a whole chunk), ``short``
+    queued: Ctrl-C twice ends it at once."""
+    proc, out = start(tmp_path, ["long_a", "long_b", "short"], jobs=2)
+    logs = [out / name / "run.mcap" for name in ("long_a", "long_b")]
+    children = wait_until_ready(proc, lambda: all(map(logged_a_chunk, logs)), "reproduce")
+    err = sigint_twice_while_stuck(proc, children)
+    assert err.startswith(
+        "analyzer: reproduce stopped at once by a second SIGINT, workers killed: killed "
+        "mid-run: long_a, long_b; stopped after their current step: none; not run: short;"
+    ), err
+    for name in ("long_a", "long_b"):
+        check_recoverable(out / name / "run.mcap", tmp_path / f"{name}.mcap")
+    assert not (out / "short").exists()
+    assert (out / "REPORT.md").read_text() == PREVIOUS_REPORT
+    assert not alive_after(children, GRACE_S)
 
 
 @pytest.mark.parametrize(

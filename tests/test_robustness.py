@@ -31,6 +31,7 @@ def test_the_issue_scenarios_hold(scenario):
     assert verdict.hqp.failed_steps == 0 and verdict.hqp.extreme <= 0.0
 
 
+@pytest.mark.slow
 def test_a_seeded_grid_holds():
     """Robots, joints, sides, margins, buffers, gains, levels and events drawn at random,
     and the obstacle task: the HQP transition breaks no property where the abrupt holds."""

@@ -9,6 +9,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from log_helpers import decoded_messages
 from mcap.reader import make_reader
 
 from analyzer.case import parse_case
@@ -33,9 +34,8 @@ def short_case(name: str, duration: float = 0.3, **changes) -> object:
 
 def messages(path: Path) -> dict[str, list[tuple[int, dict]]]:
     out: dict[str, list[tuple[int, dict]]] = {}
-    with open(path, "rb") as f:
-        for _schema, channel, msg in make_reader(f).iter_messages():
-            out.setdefault(channel.topic, []).append((msg.log_time, json.loads(msg.data)))
+    for topic, log_time, obj in decoded_messages(path):
+        out.setdefault(topic, []).append((log_time, obj))
     return out
 
 
@@ -207,10 +207,12 @@ def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode, name):
     fails with the task named, on the compiled step (the task Function counts the unusable
     numbers before any solve) and on the numpy path alike; no QP runs on them; a task
     split by its singular directions too (no QR of NaN rows, no crash)."""
+    from dataclasses import replace
+
     import casadi as ca
 
-    from analyzer.simulation.evaluator import CompiledEvaluator
-    from analyzer.simulation.setup import unusable_count
+    from analyzer.codegen import CompiledEvaluator
+    from analyzer.tasks.model import unusable_count
 
     # "hold" keeps the arm moving after a failed step ("brake" at the velocity level stops
     # it, and the rows of a resting arm are finite again)
@@ -225,7 +227,9 @@ def test_non_finite_task_rows_never_reach_the_controller(tmp_path, mode, name):
     unusable = unusable_count(q, dq, A, out[1], out[2])  # as the task Function counts
     outputs = [A, *out[1:-1], unusable]
     poisoned = ca.Function("task_eval", [q, dq, p], outputs, f.name_in(), f.name_out())
-    setup.task_eval = CompiledEvaluator(poisoned)  # what both paths evaluate
+    # what both paths evaluate: the loop, and the compiled step bound to the task model
+    setup.task_model = replace(setup.task_model, evaluator=CompiledEvaluator(poisoned))
+    setup.controller.bind(setup.task_model)
     res = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     solver = [m for _, m in messages(res.mcap)["/analyzer/solver"]]
     assert solver[0]["found"] and len(solver) > 3
@@ -302,7 +306,7 @@ def test_the_task_function_counts_the_numbers_no_solver_may_get():
     one-sided row) and a structural zero of A do not (generated C and CasADi alike)."""
     import casadi as ca
 
-    from analyzer.simulation.setup import unusable_count
+    from analyzer.tasks.model import unusable_count
 
     x = ca.SX.sym("x", 4)
     A = ca.SX(2, 2)  # A[0, 1] and A[1, 0] are structural zeros

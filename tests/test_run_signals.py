@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from log_helpers import decoded_messages
 from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,12 +47,8 @@ def test_a_signal_finishes_the_step_and_writes_log_and_partial_metrics(tmp_path,
     with open(mcap, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None  # finished and indexed
-        events = [
-            json.loads(m.data)
-            for _, ch, m in reader.iter_messages(topics=["/analyzer/events"])
-            if ch.topic == "/analyzer/events"
-        ]
         states = sum(1 for _ in reader.iter_messages(topics=["/analyzer/state"]))
+    events = [m for _, _, m in decoded_messages(mcap, ["/analyzer/events"])]
     last = events[-1]
     assert last["level"] == 4 and signal.Signals(sig).name in last["message"]  # ERROR
     metrics = json.loads((mcap.parent / "metrics.json").read_text())

@@ -1,4 +1,5 @@
-"""Tests of analyzer.simulation.step and the step export of analyzer.export.
+"""Tests of the HQP compiled step (analyzer.controllers.hqp.compiled_step), the open-loop
+walks (analyzer.simulation.open_loop) and the step export of analyzer.export.
 
 References: the run loop itself (the inputs it hands to the controller), the HQP
 controller's per-QP Python reference path (``mode = "reference"``: one conic call per level
@@ -10,6 +11,7 @@ from __future__ import annotations
 import re
 import subprocess
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,21 +19,19 @@ import pytest
 
 from analyzer import export
 from analyzer.case import list_cases, load_case, parse_case
+from analyzer.controllers.hqp.compiled_step import SplitInput, StepFunction
 from analyzer.errors import AnalyzerError, CaseError, SolverError
 from analyzer.log import read_run
 from analyzer.simulation import prepare, simulate_logged
-from analyzer.simulation.step import (
-    StepFunction,
-    StepRunner,
+from analyzer.simulation.open_loop import (
     evaluate_open_loop,
     hqp_controller,
     open_loop,
-    plan_of,
+    plan_and_weights,
     reference_commands,
     schedule_rows,
-    step_input,
-    task_parameters,
 )
+from analyzer.simulation.setup import step_input, task_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 STRICT = "-std=c99 -O1 -Wall -Wextra -Werror -Wno-unused-parameter"
@@ -73,7 +73,7 @@ def held_plans(setup, controller) -> np.ndarray:
     seen: dict[int, int] = {}
     plans = []
     for k in range(setup.case.steps + 1):
-        compiled, _ = plan_of(controller, step_input(setup, k * setup.case.dt, q, dq))
+        compiled, _ = plan_and_weights(controller, step_input(setup, k * setup.case.dt, q, dq))
         plans.append(seen.setdefault(id(compiled), len(seen)))
     return np.array(plans)
 
@@ -133,12 +133,14 @@ def test_compiled_step_equals_the_reference_path(name: str) -> None:
         assert max(s.layout.nodes for s in loop.steps) > min(s.layout.nodes for s in loop.steps)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", PAPER_HQP_CASES)
 def test_run_with_the_step_function_equals_the_reference_path(name: str, tmp_path: Path) -> None:
-    """A closed-loop run through StepRunner (default) == one through per-QP Python calls."""
+    """A closed-loop run through the compiled step (default) == one through per-QP Python
+    calls."""
     case = compressed_case(name, 0.2)
     setup = prepare(case)
-    assert StepRunner.applies(setup)  # the default of every HQP case, singular splits too
+    assert not setup.controller.needs_rows  # the default of every HQP case, splits too
     runs = {}
     for mode in ("step", "reference"):
         path = tmp_path / f"{mode}.mcap"
@@ -172,28 +174,29 @@ def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str)
     setup = prepare(compressed_case(name, 0.4, **({"level": level} if level else {})))
     q, dq = held_state(setup.case)
     controller = hqp_controller(setup, mode="fused")
-    with StepRunner(setup) as runner:
-        for k in sample_steps(held_plans(setup, controller)):
-            t = k * setup.case.dt
-            inp = step_input(setup, t, q, dq)
-            got = runner(inp, task_parameters(setup, t))
-            expected = controller.step(inp)
-            assert got.found and expected.found
-            out = setup.task_eval(q, dq, task_parameters(setup, t))
-            A, lo, up = out[0], out[1], out[2]
-            # the tasks' rows, unscaled, then the split sub-tasks' (rows of the scaled
-            # task, so divided by sqrt(weight)), in the order of the step's residuals
-            boxes = [(A[lay.rows], lo[lay.rows], up[lay.rows], 1.0) for lay in setup.layouts]
-            for sub, task, _, _ in runner.split_input.subs:
-                r, sw = inp.tasks[sub], setup.row_specs[task][1]
-                boxes.append((r.A, r.lower, r.upper, sw))
-            for column, u in enumerate((expected.command, *expected.level_commands)):
-                for i, (A_i, lo_i, up_i, scale) in enumerate(boxes):
-                    r = A_i @ u
-                    gap = np.maximum(lo_i - r, 0.0) + np.maximum(r - up_i, 0.0)
-                    distance = np.linalg.norm(gap) / scale
-                    assert abs(got.task_residuals[i, column] - distance) < 1e-8, (k, i, column)
-            assert got.task_residuals.shape == (len(boxes), 1 + len(inp.new))
+    bound = setup.controller  # mode "step": bound to the task model by prepare
+    subs = SplitInput.of(setup.task_model).subs
+    for k in sample_steps(held_plans(setup, controller)):
+        t = k * setup.case.dt
+        inp = step_input(setup, t, q, dq)
+        got = bound.step(replace(inp, parameters=task_parameters(setup, t)))
+        expected = controller.step(inp)
+        assert got.found and expected.found and got.extras["mode"] == "step"
+        out = setup.task_eval(q, dq, task_parameters(setup, t))
+        A, lo, up = out[0], out[1], out[2]
+        # the tasks' rows, unscaled, then the split sub-tasks' (rows of the scaled
+        # task, so divided by sqrt(weight)), in the order of the step's residuals
+        boxes = [(A[lay.rows], lo[lay.rows], up[lay.rows], 1.0) for lay in setup.layouts]
+        for sub, task, _, _ in subs:
+            r, sw = inp.tasks[sub], setup.task_model.row_scales[task]
+            boxes.append((r.A, r.lower, r.upper, sw))
+        for column, u in enumerate((expected.command, *expected.level_commands)):
+            for i, (A_i, lo_i, up_i, scale) in enumerate(boxes):
+                r = A_i @ u
+                gap = np.maximum(lo_i - r, 0.0) + np.maximum(r - up_i, 0.0)
+                distance = np.linalg.norm(gap) / scale
+                assert abs(got.task_residuals[i, column] - distance) < 1e-8, (k, i, column)
+        assert got.task_residuals.shape == (len(boxes), 1 + len(inp.new))
     assert bool(setup.split) == (len(boxes) > len(setup.layouts))
 
 
@@ -204,7 +207,7 @@ def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
         solver="qrqp", solver_options={"max_iter": 0}
     )
     setup = prepare(case)
-    assert StepRunner.applies(setup)
+    assert not setup.controller.needs_rows
     capfd.readouterr()
     result = simulate_logged(setup, tmp_path / "run.mcap", progress=False)
     captured = capfd.readouterr()
@@ -224,8 +227,8 @@ def test_step_outputs_the_task_values_and_every_qp() -> None:
     event = setup.schedule.events[0]
     t = event.t + 0.5 * event.duration  # inside the insertion
     inp = step_input(setup, t, q, dq)
-    compiled, weights = plan_of(controller, inp)
-    step = StepFunction(setup, compiled, "probe")
+    compiled, weights = plan_and_weights(controller, inp)
+    step = StepFunction(setup.task_model, compiled, "probe")
     p = task_parameters(setup, t)
     out = {k: v.full() for k, v in step.function(q=q, dq=dq, p=p, weights=weights).items()}
     result = controller.step(inp)
@@ -244,9 +247,9 @@ def test_step_function_refuses_singular_split() -> None:
     setup = prepare(compressed_case("singularity_hqp", 0.2))
     controller = hqp_controller(setup, mode="fused")
     q, dq = held_state(setup.case)
-    compiled, _ = plan_of(controller, step_input(setup, 0.0, q, dq))
+    compiled, _ = plan_and_weights(controller, step_input(setup, 0.0, q, dq))
     with pytest.raises(AnalyzerError, match="singular split"):
-        StepFunction(setup, compiled, "split")
+        StepFunction(setup.task_model, compiled, "split")
 
 
 def test_step_needs_an_hqp_case() -> None:

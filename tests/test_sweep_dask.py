@@ -45,6 +45,7 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=15)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DASK.is_file() or shutil.which("dask")), reason="dask CLI missing")
 def test_scheduler_and_worker_subprocesses(tmp_path):
     dask = str(DASK) if DASK.is_file() else "dask"

@@ -111,6 +111,7 @@ def test_run_folder_matches_analyzer_run(pool_sweep, tmp_path):
     }
 
 
+@pytest.mark.slow
 def test_local_cluster_rows_equal_pool_rows(pool_sweep, tmp_path):
     from distributed import LocalCluster
 

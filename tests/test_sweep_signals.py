@@ -19,6 +19,13 @@ from pathlib import Path
 import psutil
 import pytest
 from signal_checks import check_no_survivors, check_stopped, stop, wait_until_ready
+from test_workers import (
+    GRACE_S,
+    alive_after,
+    check_recoverable,
+    logged_a_chunk,
+    sigint_twice_while_stuck,
+)
 
 from analyzer.errors import SweepInterrupted
 from analyzer.sweep import expand, load_spec, parse_set, run_sweep, runner
@@ -147,6 +154,43 @@ def test_pool_stops_its_runs_starts_no_other_and_resume_runs_the_rest(
         assert row["status"] == "ok", row
         assert json.loads((sweep_dir / row["run_dir"] / "metrics.json").read_text())["complete"]
     assert (sweep_dir / "SWEEP.md").is_file()
+
+
+def test_a_killed_sweep_leaves_no_worker(tmp_path):
+    """SIGKILL to the sweep (a batch system's hard kill) mid-run: its two workers and the
+    resource tracker end within GRACE_S s (before: alive, idle, deaf to SIGTERM)."""
+    durations = "12.0,12.5"
+    proc = start(tmp_path, durations, jobs=2)
+    children = wait_until_running(proc, tmp_path / CASE, run_ids(durations), [])
+    assert len(children) == 3, children  # two workers and the resource tracker
+    proc.kill()
+    proc.communicate()
+    assert not alive_after(children, GRACE_S), "processes outlived the killed sweep"
+
+
+def test_a_second_sigint_kills_the_workers_and_leaves_recoverable_logs(tmp_path):
+    """--jobs 2, both workers stuck mid-run (once they logged a whole chunk), a run queued:
+    Ctrl-C twice ends the sweep at once; the two runs are error rows with a truncated
+    run.mcap analyzer recover reads (runs of 60 s: they would take about 15 s)."""
+    durations = "60.0,60.5,0.5"
+    long_a, long_b, queued = run_ids(durations)
+    sweep_dir = tmp_path / CASE
+    proc = start(tmp_path, durations, jobs=2)
+    logs = [sweep_dir / "runs" / r / CASE / "run.mcap" for r in (long_a, long_b)]
+    children = wait_until_ready(proc, lambda: all(map(logged_a_chunk, logs)), "the sweep")
+    err = sigint_twice_while_stuck(proc, children)
+    assert err.startswith(
+        f"analyzer: sweep stopped at once by a second SIGINT, workers killed: killed mid-run: "
+        f"{long_a}, {long_b}; stopped after their current step: none; not run: {queued};"
+    ), err
+    assert "analyzer recover" in err, err
+    rows = table_rows(sweep_dir)
+    assert sorted(rows) == [long_a, long_b]
+    for run, row in rows.items():
+        assert row["status"] == "error" and "killed at once by a second SIGINT" in row["error"]
+        check_recoverable(sweep_dir / row["run_dir"] / "run.mcap", tmp_path / f"{run}.mcap")
+    assert not (sweep_dir / "runs" / queued).exists() and not (sweep_dir / "SWEEP.md").exists()
+    assert not alive_after(children, GRACE_S)
 
 
 def test_one_process_stops_its_run_and_starts_no_other(tmp_path):

@@ -16,9 +16,10 @@ import scipy.optimize
 
 from analyzer.errors import CaseError
 from analyzer.model import RobotModel
+from analyzer.model.spatial import rpy_matrix
 from analyzer.tasks import TASK_TYPES, task_from_table
 from analyzer.tasks.obstacle_distance import closest_parameters
-from analyzer.tasks.orientation import matrix_rpy, rpy_matrix
+from analyzer.tasks.orientation import matrix_rpy
 from analyzer.tasks.singular_split import manipulability, sign_consistent_qr, split_singular
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,7 +3,10 @@
 Data flows one way: the runner evaluates every task of the case at the current state
 into :class:`TaskRows`, packs them with the nominal stacks and activations into a
 :class:`StepInput`, calls ``controller.step`` once, and integrates/logs the
-:class:`StepResult`. Controllers never see the case file, the model or the log.
+:class:`StepResult`. Controllers never see the case file, the model or the log; a
+controller with ``bind(task_model)`` (the HQP controller in mode ``"step"``) is given the
+case's task model once (:class:`analyzer.tasks.model.TaskModel`), and then gets, with
+``needs_rows`` false, the task parameters instead of the rows.
 
 Convention for the command variable ``u``: ``u = dq`` (rad/s) at the velocity level and
 ``u = ddq`` (rad/s^2) at the acceleration and torque levels; at the torque level the
@@ -85,9 +88,9 @@ class TaskShape:
 
 @dataclass(frozen=True)
 class PlanQuery(_Stacks):
-    """What the HQP controller needs to pick a step's plan, without the rows' numbers:
-    the compiled closed-loop step (:mod:`analyzer.simulation.step`) evaluates the rows
-    inside its Function. Attributes as :class:`StepInput`, with ``tasks`` the shapes."""
+    """What the HQP controller needs to pick a step's plan, without the rows' numbers
+    (:meth:`analyzer.controllers.hqp.HQPController.plan`). Attributes as
+    :class:`StepInput`, with ``tasks`` the shapes."""
 
     old: Stack
     new: Stack
@@ -103,7 +106,10 @@ class StepInput(_Stacks):
     Attributes:
         t: simulated time in s.
         q, dq: joint positions (rad or m) and velocities, in the model's joint order.
-        tasks: every task of the case evaluated at (q, dq, t), by name.
+        tasks: every task of the case evaluated at (q, dq, t), by name; with
+            ``parameters``, the :class:`TaskShape` of the tasks whose rows the controller
+            evaluates itself (only the split sub-tasks' rows, computed in numpy, are
+            :class:`TaskRows`).
         old: nominal stack before the current schedule event (== new outside transitions).
         new: nominal stack after the current schedule event.
         beta: transition progress after the time profile, 0 -> ``old``, 1 -> ``new``.
@@ -112,18 +118,23 @@ class StepInput(_Stacks):
             are fully active (1.0).
         mass_matrix: M(q) (nq x nq) at the acceleration/torque levels, else None.
         bias: h(q, dq) = C dq + g (nq,) at the acceleration/torque levels, else None.
+        parameters: the task parameters p of the case's task model at t, for a controller
+            bound to that model (``bind``, ``needs_rows`` false: the HQP controller's
+            compiled step evaluates the rows from q, dq, p inside its own Function); None
+            when ``tasks`` holds every task's rows.
     """
 
     t: float
     q: np.ndarray
     dq: np.ndarray
-    tasks: Mapping[str, TaskRows]
+    tasks: Mapping[str, TaskRows | TaskShape]
     old: Stack
     new: Stack
     beta: float
     activation: Mapping[str, float] = field(default_factory=dict)
     mass_matrix: np.ndarray | None = None
     bias: np.ndarray | None = None
+    parameters: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -143,8 +154,8 @@ class StepResult:
         retries: times the step was solved again from a cold start after a failed
             (hot-started) solve; ``found`` and ``status`` are those of the last attempt.
         task_residuals: when the step computed them itself (the compiled step of
-            :mod:`analyzer.simulation.step`), the residuals of every task of the case, in
-            the order of its task Function, shape (n_tasks, 1 + len(new)): column 0 for
+            :mod:`analyzer.controllers.hqp.compiled_step`), the residuals of every task of
+            the case, in the order of its task Function, shape (n_tasks, 1 + len(new)): column 0 for
             the command, column 1 + i for the cascade truncated at level i of
             ``StepInput.new`` (``level_commands`` may then be empty); None: the run
             computes them from ``command`` and ``level_commands``.

@@ -18,6 +18,9 @@ Three groups of small pure functions, used by ``null_space``, ``linear``, ``idv`
 
 Units: task Jacobians map dq (rad/s or m/s) to task velocities; every command is a joint
 velocity in the model's joint order.
+
+Size: the shared core of four controllers (the three groups above); each group is
+small, and keeping them together keeps one formula per equation of Lee 2012.
 """
 
 from __future__ import annotations
@@ -29,7 +32,14 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from analyzer.controllers.base import StepInput, StepResult
-from analyzer.stack import Stack, cached_on_stacks, restrict, schedule_activation, stack_tasks
+from analyzer.stack import (
+    Stack,
+    cached_on_stacks,
+    restrict,
+    schedule_activation,
+    stack_tasks,
+    stack_text,
+)
 
 K = TypeVar("K")
 
@@ -313,13 +323,9 @@ def reorder_reason(old: Stack, new: Stack) -> str | None:
     if before == after:
         return None
     return (
-        f"the tasks kept by the change {_fmt(old)} -> {_fmt(new)} change their relative "
-        "priority (swap/reorder); only insertions and removals are supported"
+        f"the tasks kept by the change {stack_text(old)} -> {stack_text(new)} change their "
+        "relative priority (swap/reorder); only insertions and removals are supported"
     )
-
-
-def _fmt(stack: Stack) -> str:
-    return "[" + " < ".join("(" + ", ".join(level) + ")" for level in stack) + "]"
 
 
 @cached_on_stacks

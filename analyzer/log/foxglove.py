@@ -1,7 +1,8 @@
-"""Builders of Foxglove messages: time, poses, ``/tf`` transforms and the ``/scene``.
+"""Foxglove's own messages of the log, built with the SDK (``foxglove.messages``).
 
-Every builder returns plain JSON-ready dicts shaped like the ``foxglove.*`` schemas of
-:mod:`analyzer.log.schemas`, with every declared field present.
+``/tf`` is a ``foxglove.FrameTransforms`` of the link poses, ``/scene`` a
+``foxglove.SceneUpdate`` of the robot's visuals (and obstacles); the SDK encodes them as
+protobuf with the official schemas. This module builds the message objects from numbers.
 
 Visuals are duck-typed (this module never imports :mod:`analyzer.model`): any object with
 ``link``, ``origin`` (4x4 pose in the link frame, m), ``geometry`` (``box`` | ``cylinder``
@@ -12,7 +13,6 @@ attributes: box ``(x, y, z)`` edge lengths (m), cylinder ``(radius, length)`` (m
 
 from __future__ import annotations
 
-import base64
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -20,9 +20,9 @@ from typing import Any, Protocol
 from urllib.parse import unquote, urlparse
 
 import numpy as np
+from foxglove import messages as fm
 
 from analyzer.errors import ModelError
-from analyzer.log.schemas import PRIMITIVE_KINDS
 
 WORLD_FRAME = "world"
 DEFAULT_RGBA = (0.7, 0.7, 0.7, 1.0)
@@ -49,21 +49,21 @@ class VisualLike(Protocol):
     rgba: tuple[float, float, float, float] | None
 
 
-def time_msg(ns: int) -> dict[str, int]:
-    """Foxglove ``time`` from integer nanoseconds (>= 0)."""
+def timestamp(ns: int) -> fm.Timestamp:
+    """``foxglove.Timestamp`` from integer nanoseconds (>= 0)."""
     sec, nsec = divmod(int(ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
+    return fm.Timestamp(sec=sec, nsec=nsec)
 
 
-def xyz(v: Sequence[float]) -> dict[str, float]:
-    """``{x, y, z}`` (a ``foxglove.Vector3`` or ``Point3``) from 3 numbers."""
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+def vector3(v: Sequence[float]) -> fm.Vector3:
+    """``foxglove.Vector3`` from 3 numbers (m, or scale factors)."""
+    return fm.Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def color_msg(rgba: Sequence[float] | None) -> dict[str, float]:
+def color(rgba: Sequence[float] | None) -> fm.Color:
     """``foxglove.Color`` from r, g, b, a in [0, 1] (None -> light grey)."""
     r, g, b, a = DEFAULT_RGBA if rgba is None else rgba
-    return {"r": float(r), "g": float(g), "b": float(b), "a": float(a)}
+    return fm.Color(r=float(r), g=float(g), b=float(b), a=float(a))
 
 
 def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -108,20 +108,17 @@ def quaternions_from_matrices(R: np.ndarray) -> np.ndarray:
     return quat
 
 
-def pose_msg(T: np.ndarray) -> dict[str, dict[str, float]]:
+def pose(T: np.ndarray) -> fm.Pose:
     """``foxglove.Pose`` of a 4x4 homogeneous transform (translation in m)."""
     T = np.asarray(T, dtype=float)
-    x, y, z, w = quaternion_from_matrix(T[:3, :3])
-    return {
-        "position": xyz(T[:3, 3]),
-        "orientation": {"x": float(x), "y": float(y), "z": float(z), "w": float(w)},
-    }
+    x, y, z, w = quaternion_from_matrix(T[:3, :3]).tolist()
+    return fm.Pose(position=vector3(T[:3, 3]), orientation=fm.Quaternion(x=x, y=y, z=z, w=w))
 
 
-def frame_transforms_msg(
+def frame_transforms(
     ns: int, poses: Mapping[str, np.ndarray], links: Iterable[str], parent: str = WORLD_FRAME
-) -> dict[str, Any]:
-    """``foxglove.FrameTransforms``: one transform ``parent -> link`` per link.
+) -> fm.FrameTransforms:
+    """``foxglove.FrameTransforms``: one transform ``parent -> link`` per link at ``ns``.
 
     A link named like ``parent`` is skipped (a transform of a frame to itself would make
     a cycle in Foxglove's transform tree).
@@ -129,92 +126,71 @@ def frame_transforms_msg(
     Raises:
         ModelError: a link has no pose in ``poses``.
     """
-    stamp = time_msg(ns)
     children = [link for link in links if link != parent]
     missing = [link for link in children if link not in poses]
     if missing:
         raise ModelError(None, f"link '{missing[0]}'", "a world pose from link_poses(q)")
     if not children:
-        return {"transforms": []}
+        return fm.FrameTransforms(transforms=[])
     T = np.stack([np.asarray(poses[link], dtype=float) for link in children])
     quats = quaternions_from_matrices(T[:, :3, :3]).tolist()
     origins = T[:, :3, 3].tolist()
-    transforms = [
-        {
-            "timestamp": stamp,
-            "parent_frame_id": parent,
-            "child_frame_id": link,
-            "translation": {"x": p[0], "y": p[1], "z": p[2]},
-            "rotation": {"x": r[0], "y": r[1], "z": r[2], "w": r[3]},
-        }
-        for link, p, r in zip(children, origins, quats, strict=True)
-    ]
-    return {"transforms": transforms}
+    stamp = timestamp(ns)
+    Transform, Vector3, Quaternion = fm.FrameTransform, fm.Vector3, fm.Quaternion
+    return fm.FrameTransforms(
+        transforms=[
+            Transform(
+                timestamp=stamp,
+                parent_frame_id=parent,
+                child_frame_id=link,
+                translation=Vector3(x=p[0], y=p[1], z=p[2]),
+                rotation=Quaternion(x=r[0], y=r[1], z=r[2], w=r[3]),
+            )
+            for link, p, r in zip(children, origins, quats, strict=True)
+        ]
+    )
 
 
-def entity(entity_id: str, frame_id: str, **fields: Any) -> dict[str, Any]:
-    """A complete ``foxglove.SceneEntity``: ``fields`` over the defaults.
-
-    Defaults: timestamp 0, lifetime 0 (forever), ``frame_locked`` true, no metadata,
-    every primitive array empty. ``metadata`` may be given as a mapping.
-    """
-    out: dict[str, Any] = {
-        "timestamp": time_msg(0),
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": True,
-        "metadata": [],
-        **{kind: [] for kind in PRIMITIVE_KINDS},
-    }
-    unknown = set(fields) - set(out)
-    if unknown:
-        raise ValueError(f"scene entity {entity_id!r}: unknown fields {sorted(unknown)}")
-    out.update(fields)
-    if isinstance(out["metadata"], Mapping):
-        out["metadata"] = [{"key": str(k), "value": str(v)} for k, v in out["metadata"].items()]
-    return out
+def entity(
+    entity_id: str, frame_id: str, metadata: Mapping[str, Any] | None = None, **primitives: Any
+) -> fm.SceneEntity:
+    """A ``foxglove.SceneEntity`` that stays until replaced (lifetime 0), locked to
+    ``frame_id``, with ``primitives`` (``cubes=[...]``, ``spheres=[...]``, ...) and
+    ``metadata`` given as a mapping."""
+    metadata = metadata or {}
+    return fm.SceneEntity(
+        timestamp=timestamp(0),
+        frame_id=frame_id,
+        id=entity_id,
+        lifetime=fm.Duration(sec=0, nsec=0),
+        frame_locked=True,
+        metadata=[fm.KeyValuePair(key=str(k), value=str(v)) for k, v in metadata.items()],
+        **primitives,
+    )
 
 
-def complete_entity(e: Mapping[str, Any]) -> dict[str, Any]:
-    """A scene entity given as a (partial) mapping, completed by :func:`entity`.
-
-    Raises:
-        ValueError: ``id`` is missing.
-    """
-    if "id" not in e:
-        raise ValueError(f"scene entity {dict(e)!r}: expected an 'id'")
-    fields = {k: v for k, v in e.items() if k not in ("id", "frame_id")}
-    return entity(str(e["id"]), str(e.get("frame_id", WORLD_FRAME)), **fields)
-
-
-def _shape(pose: Mapping[str, Any], size: Sequence[float], rgba: Sequence[float] | None):
-    return {"pose": dict(pose), "size": xyz(size), "color": color_msg(rgba)}
-
-
-def cube(pose: Mapping[str, Any], size: Sequence[float], rgba=None) -> dict[str, Any]:
+def cube(origin: fm.Pose, size: Sequence[float], rgba=None) -> fm.CubePrimitive:
     """``foxglove.CubePrimitive`` with edge lengths ``size`` (m)."""
-    return _shape(pose, size, rgba)
+    return fm.CubePrimitive(pose=origin, size=vector3(size), color=color(rgba))
 
 
-def sphere(pose: Mapping[str, Any], radius: float, rgba=None) -> dict[str, Any]:
+def sphere(origin: fm.Pose, radius: float, rgba=None) -> fm.SpherePrimitive:
     """``foxglove.SpherePrimitive`` of radius ``radius`` (m); Foxglove's size is a diameter."""
-    return _shape(pose, (2.0 * radius,) * 3, rgba)
+    return fm.SpherePrimitive(pose=origin, size=vector3((2.0 * radius,) * 3), color=color(rgba))
 
 
-def cylinder(pose: Mapping[str, Any], radius: float, length: float, rgba=None) -> dict[str, Any]:
+def cylinder(origin: fm.Pose, radius: float, length: float, rgba=None) -> fm.CylinderPrimitive:
     """``foxglove.CylinderPrimitive`` along the pose's z axis (as URDF cylinders).
 
     Foxglove's ``size`` is (diameter, diameter, length) in m.
     """
-    prim = _shape(pose, (2.0 * radius, 2.0 * radius, length), rgba)
-    return {
-        "pose": prim["pose"],
-        "size": prim["size"],
-        "bottom_scale": 1.0,
-        "top_scale": 1.0,
-        "color": prim["color"],
-    }
+    return fm.CylinderPrimitive(
+        pose=origin,
+        size=vector3((2.0 * radius, 2.0 * radius, length)),
+        bottom_scale=1.0,
+        top_scale=1.0,
+        color=color(rgba),
+    )
 
 
 def mesh_url(mesh: str, base_dir: Path | None) -> str:
@@ -258,33 +234,34 @@ def resolve_mesh(mesh: str, base_dir: Path | None) -> Path | None:
 
 
 def model(
-    pose: Mapping[str, Any], url: str, scale=(1.0, 1.0, 1.0), rgba=None, data: bytes = b""
-) -> dict[str, Any]:
+    origin: fm.Pose, url: str, scale=(1.0, 1.0, 1.0), rgba=None, data: bytes = b""
+) -> fm.ModelPrimitive:
     """``foxglove.ModelPrimitive`` of a mesh: its bytes embedded when given, else by URL.
 
-    ``data`` is base64 in the JSON encoding of the ``bytes`` field; Foxglove uses it and
-    ignores ``url`` when it is not empty. ``override_color`` is true only when a color is
-    given (URDF material), so meshes keep their own colors otherwise.
+    Foxglove uses ``data`` and ignores ``url`` when ``data`` is not empty.
+    ``override_color`` is true only when a color is given (URDF material), so meshes keep
+    their own colors otherwise.
     """
     suffix = Path(url.split("?")[0]).suffix.lower()
-    return {
-        "pose": dict(pose),
-        "scale": xyz(scale),
-        "color": color_msg(rgba),
-        "override_color": rgba is not None,
-        "url": url,
-        "media_type": MESH_MEDIA_TYPES.get(suffix, ""),
-        "data": base64.b64encode(data).decode() if data else "",
-    }
+    return fm.ModelPrimitive(
+        pose=origin,
+        scale=vector3(scale),
+        color=color(rgba),
+        override_color=rgba is not None,
+        url=url,
+        media_type=MESH_MEDIA_TYPES.get(suffix, ""),
+        data=bytes(data),
+    )
 
 
-def visual_primitive(v: VisualLike, base_dir: Path | None) -> tuple[str, dict[str, Any]]:
-    """The primitive array name and the primitive of one URDF visual (in its link frame).
+def visual_primitive(v: VisualLike, base_dir: Path | None) -> tuple[str, Any]:
+    """The primitive array name (``cubes``, ...) and the primitive of one URDF visual (in
+    its link frame).
 
     Raises:
         ModelError: unknown geometry or a size of the wrong length.
     """
-    pose = pose_msg(v.origin)
+    origin = pose(v.origin)
     size = tuple(float(s) for s in (v.size or ()))
     expected = {"box": 3, "cylinder": 2, "sphere": 1}
     if v.geometry in expected and len(size) != expected[v.geometry]:
@@ -294,18 +271,18 @@ def visual_primitive(v: VisualLike, base_dir: Path | None) -> tuple[str, dict[st
             f"{expected[v.geometry]} size numbers for a {v.geometry}, got {size}",
         )
     if v.geometry == "box":
-        return "cubes", cube(pose, size, v.rgba)
+        return "cubes", cube(origin, size, v.rgba)
     if v.geometry == "cylinder":
-        return "cylinders", cylinder(pose, size[0], size[1], v.rgba)
+        return "cylinders", cylinder(origin, size[0], size[1], v.rgba)
     if v.geometry == "sphere":
-        return "spheres", sphere(pose, size[0], v.rgba)
+        return "spheres", sphere(origin, size[0], v.rgba)
     if v.geometry == "mesh":
         if not v.mesh:
             raise ModelError(None, f"visual of link '{v.link}'", "a mesh file name")
         scale = size if len(size) == 3 else (1.0, 1.0, 1.0)
         local = resolve_mesh(v.mesh, base_dir)
         data = local.read_bytes() if local is not None else b""
-        return "models", model(pose, mesh_url(v.mesh, base_dir), scale, v.rgba, data)
+        return "models", model(origin, mesh_url(v.mesh, base_dir), scale, v.rgba, data)
     raise ModelError(
         None, f"visual of link '{v.link}'", f"geometry box|cylinder|sphere|mesh, got {v.geometry!r}"
     )
@@ -313,27 +290,29 @@ def visual_primitive(v: VisualLike, base_dir: Path | None) -> tuple[str, dict[st
 
 def visual_entities(
     visuals: Iterable[VisualLike], link_names: Sequence[str], base_dir: Path | None = None
-) -> list[dict[str, Any]]:
-    """One frame-locked scene entity per link that has visuals (id ``visual/<link>``).
+) -> list[fm.SceneEntity]:
+    """One frame-locked scene entity per link that has visuals (id ``visual/<link>``), in
+    the order of ``link_names``.
 
     Raises:
         ModelError: a visual's link is not in ``link_names``, or a visual is invalid.
     """
-    by_link: dict[str, dict[str, Any]] = {}
+    by_link: dict[str, dict[str, list[Any]]] = {}
     for v in visuals:
         if v.link not in link_names:
             raise ModelError(None, f"visual of link '{v.link}'", f"a link among {list(link_names)}")
-        e = by_link.setdefault(
-            v.link, entity(f"visual/{v.link}", v.link, metadata={"link": v.link})
-        )
         kind, prim = visual_primitive(v, base_dir)
-        e[kind].append(prim)
-    return [by_link[n] for n in link_names if n in by_link]
+        by_link.setdefault(v.link, {}).setdefault(kind, []).append(prim)
+    return [
+        entity(f"visual/{n}", n, metadata={"link": n}, **by_link[n])
+        for n in link_names
+        if n in by_link
+    ]
 
 
-def scene_update_msg(entities: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+def scene_update(entities: Iterable[fm.SceneEntity]) -> fm.SceneUpdate:
     """``foxglove.SceneUpdate`` adding ``entities`` (no deletions)."""
-    return {"deletions": [], "entities": [complete_entity(e) for e in entities]}
+    return fm.SceneUpdate(deletions=[], entities=list(entities))
 
 
 def _get(g: Any, key: str, default: Any = None) -> Any:
@@ -342,7 +321,7 @@ def _get(g: Any, key: str, default: Any = None) -> Any:
     return getattr(g, key, default)
 
 
-def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> dict[str, Any]:
+def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> fm.Pose:
     """Pose at the midpoint of p0-p1 whose z axis points from p0 to p1."""
     z = p1 - p0
     z = z / np.linalg.norm(z)
@@ -352,10 +331,10 @@ def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> dict[str, Any]:
     T = np.eye(4)
     T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
     T[:3, 3] = 0.5 * (p0 + p1)
-    return pose_msg(T)
+    return pose(T)
 
 
-def obstacle_entity(geometry: Any) -> dict[str, Any]:
+def obstacle_entity(geometry: Any) -> fm.SceneEntity:
     """Scene entity (translucent red by default) of an obstacle, in the world frame.
 
     ``geometry`` is a mapping or an object as returned by the obstacle task's
@@ -380,7 +359,7 @@ def obstacle_entity(geometry: Any) -> dict[str, Any]:
     for p in ends:
         T = np.eye(4)
         T[:3, 3] = p
-        spheres.append(sphere(pose_msg(T), radius, rgba))
+        spheres.append(sphere(pose(T), radius, rgba))
     cylinders = []
     if len(ends) == 2 and np.linalg.norm(ends[1] - ends[0]) > 0.0:
         length = float(np.linalg.norm(ends[1] - ends[0]))

@@ -6,20 +6,30 @@ first incomplete record, best effort; :attr:`RunData.complete` tells which case 
 A step is kept only when its state, tasks and solver messages are all present (they
 share the step's log time), so a file cut inside a step ends at the previous one.
 
-``null`` numbers (sanitised non-finite values, unavailable residuals) read back as NaN.
+``null`` numbers (non-finite values, unavailable residuals) read back as NaN.
+
+Messages are decoded through the schemas the file carries (:class:`LogDecoders`, an
+``mcap`` decoder factory): JSON topics by :func:`json.loads`, Foxglove's protobuf types
+(``/analyzer/events`` is a ``foxglove.Log``) by ``google.protobuf`` from the
+``FileDescriptorSet`` of the schema record, so logs whose events were JSON (older
+writers) read the same.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import struct
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import zstandard
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.message import DecodeError
+from mcap.decoder import DecoderFactory
 from mcap.exceptions import InvalidMagic, McapError
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
@@ -32,6 +42,8 @@ from analyzer.stack import Stack, as_stack
 _LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
 RECORD_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
 """What the ``mcap`` readers raise on an incomplete or corrupt record (a truncated file)."""
+READ_TOPICS = ("state", "tasks", "solver", "events")
+"""The topics :func:`read_run` reads (``/tf`` and ``/scene`` are for Foxglove)."""
 
 
 class LoggedEvent(NamedTuple):
@@ -140,25 +152,67 @@ class _Records:
     complete: bool
 
 
-def _decode(message: Message) -> Any:
-    return json.loads(message.data)
+@functools.lru_cache(maxsize=32)
+def protobuf_class(name: str, descriptor_set: bytes) -> Any:
+    """The message class of type ``name`` from a serialized ``FileDescriptorSet`` (the
+    data of an MCAP schema record with encoding ``protobuf``).
+
+    Raises:
+        AnalyzerError: ``name`` is not in the set, or its files' dependencies are missing.
+    """
+    files = list(descriptor_pb2.FileDescriptorSet.FromString(descriptor_set).file)
+    pool = descriptor_pool.DescriptorPool()
+    added: set[str] = set()
+    while files:  # dependencies first, whatever the order of the set
+        ready = [f for f in files if set(f.dependency) <= added]
+        if not ready:
+            missing = sorted(set(files[0].dependency) - added)
+            raise AnalyzerError(f"protobuf schema {name!r}: expected the files {missing}")
+        for f in ready:
+            pool.Add(f)
+            added.add(f.name)
+        files = [f for f in files if f.name not in added]
+    try:
+        return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+    except KeyError:
+        raise AnalyzerError(f"protobuf schema: expected a message type {name!r}") from None
+
+
+class LogDecoders(DecoderFactory):
+    """``mcap`` decoder factory of the log's encodings: ``json`` (a dict) and
+    ``protobuf`` (a message of the class built from the file's schema)."""
+
+    def decoder_for(
+        self, message_encoding: str, schema: Schema | None
+    ) -> Callable[[bytes], Any] | None:
+        if message_encoding == "json":
+            return json.loads
+        if message_encoding == "protobuf" and schema is not None:
+            return protobuf_class(schema.name, bytes(schema.data)).FromString
+        return None
+
+
+DECODE_ERRORS = (ValueError, DecodeError)
+"""What a decoder raises on bytes that do not match their schema (a corrupt message)."""
 
 
 def _indexed(path: Path) -> _Records | None:
     """Read through the summary; None when the file has no usable index."""
-    topics = {t.topic: key for key, t in TOPICS.items()}
+    topics = {TOPICS[k].topic: k for k in READ_TOPICS}
     with open(path, "rb") as f:
-        reader = make_reader(f)
+        reader = make_reader(f, decoder_factories=[LogDecoders()])
         try:
             summary = reader.get_summary()
         except RECORD_ERRORS:
             return None
         if summary is None or not summary.chunk_indexes:
             return None
-        msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in TOPICS}
+        msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in READ_TOPICS}
         # file order (no heap merge): messages are keyed by log time afterwards
-        for _, channel, message in reader.iter_messages(topics=list(topics), log_time_order=False):
-            msgs[topics[channel.topic]].append((message.log_time, _decode(message)))
+        for _, channel, message, decoded in reader.iter_decoded_messages(
+            topics=list(topics), log_time_order=False
+        ):
+            msgs[topics[channel.topic]].append((message.log_time, decoded))
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         atts = [a.name for a in reader.iter_attachments()]
     return _Records(msgs, meta, atts, True)
@@ -166,11 +220,13 @@ def _indexed(path: Path) -> _Records | None:
 
 def _scan(path: Path) -> _Records:
     """Read record by record until the first incomplete one (truncated file)."""
-    topics = {t.topic: key for key, t in TOPICS.items()}
-    msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in TOPICS}
+    topics = {TOPICS[k].topic: k for k in READ_TOPICS}
+    msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in READ_TOPICS}
     meta: dict[str, dict[str, str]] = {}
     atts: list[str] = []
-    channels: dict[int, str] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, Callable[[bytes], Any] | None]] = {}
+    factory = LogDecoders()
     with open(path, "rb") as f:
         records = StreamReader(f).records
         while True:
@@ -180,21 +236,35 @@ def _scan(path: Path) -> _Records:
                 break
             except RECORD_ERRORS:
                 break
-            if isinstance(record, Channel):
-                channels[record.id] = record.topic
-            elif isinstance(record, Message) and channels.get(record.channel_id) in topics:
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel) and record.topic in topics:
+                decode = factory.decoder_for(record.message_encoding, schemas.get(record.schema_id))
+                channels[record.id] = (topics[record.topic], decode)
+            elif isinstance(record, Message) and record.channel_id in channels:
+                key, decode = channels[record.channel_id]
                 try:
-                    data = _decode(record)
-                except ValueError:
+                    data = decode(record.data) if decode is not None else None
+                except DECODE_ERRORS:
                     break
-                msgs[topics[channels[record.channel_id]]].append((record.log_time, data))
+                if data is not None:
+                    msgs[key].append((record.log_time, data))
             elif isinstance(record, Metadata):
                 meta[record.name] = dict(record.metadata)
             elif isinstance(record, Attachment):
                 atts.append(record.name)
-            elif isinstance(record, Schema):
-                continue
     return _Records(msgs, meta, atts, False)
+
+
+def _event(ns: int, m: Any) -> LoggedEvent:
+    """A logged event from a ``foxglove.Log`` message (protobuf, or a dict from JSON)."""
+    fields = m if isinstance(m, dict) else {f.name: v for f, v in m.ListFields()}
+    return LoggedEvent(
+        ns * 1e-9,
+        _LEVEL_NAMES.get(fields.get("level", 0), "UNKNOWN"),
+        str(fields.get("name", "")),
+        str(fields.get("message", "")),
+    )
 
 
 def decode_metadata_value(s: str) -> Any:
@@ -269,15 +339,7 @@ def read_run(path: Path) -> RunData:
     tasks = [by_time["tasks"][ns] for ns in times]
     solver = [by_time["solver"][ns] for ns in times]
     case = {k: decode_metadata_value(v) for k, v in rec.metadata.get(CASE_METADATA, {}).items()}
-    events = [
-        LoggedEvent(
-            ns * 1e-9,
-            _LEVEL_NAMES.get(m.get("level"), "UNKNOWN"),
-            str(m.get("name", "")),
-            str(m.get("message", "")),
-        )
-        for ns, m in rec.messages["events"]
-    ]
+    events = [_event(ns, m) for ns, m in rec.messages["events"]]
     level = state[0].get("level", "") if state else str(case.get("level", ""))
     return RunData(
         path=path,

@@ -1,21 +1,20 @@
-"""JSON schemas (``jsonschema`` encoding) of every topic of ``run.mcap``.
+"""Topics of ``run.mcap``: our JSON schemas and Foxglove's own protobuf types.
 
-The ``analyzer.*`` schemas are ours; the ``foxglove.*`` schemas follow the field names,
-types and enums of Foxglove's published JSON schemas (``@foxglove/schemas``), written from
-their documentation, so Foxglove recognises the topics by schema name and opens them in
-its 3D, Log and Plot panels without extensions.
+The ``analyzer.*`` topics are JSON (``jsonschema`` schemas written here). ``/tf``,
+``/scene`` and ``/analyzer/events`` are Foxglove's own ``foxglove.FrameTransforms``,
+``foxglove.SceneUpdate`` and ``foxglove.Log``, written by the Foxglove SDK
+(``foxglove.messages``, ``foxglove.channels``) as protobuf with the official schema
+(a ``FileDescriptorSet``) in the file, so Foxglove opens them in its 3D and Log panels
+and any MCAP reader decodes them from the file alone.
 
 Decisions:
 
-* Foxglove's published schemas declare ``properties`` but no ``required`` list; we keep
-  that (the schemas are meant to be *exactly* Foxglove's). Our own ``analyzer.*`` schemas
-  list every field as required. The writer always emits every declared field of every
-  message (tests check it).
-* Numbers that may have been sanitised (non-finite -> ``null``, see
-  :mod:`analyzer.log.writer`) are typed ``["number", "null"]`` in our schemas.
+* Our own ``analyzer.*`` schemas list every field as required; the writer always emits
+  every declared field of every message (tests check it).
+* Numbers that may be non-finite (written as ``null`` by orjson, see
+  :mod:`analyzer.log.writer`) are typed ``["number", "null"]``.
 
-Schemas are built by small functions so the shared Foxglove types (time, pose, color, ...)
-are written once; :data:`TOPICS` is the registry the writer, the reader and the layout use.
+:data:`TOPICS` is the registry the writer, the reader and the layout use.
 """
 
 from __future__ import annotations
@@ -69,14 +68,6 @@ def _array(items: Schema, description: str) -> Schema:
     return {"type": "array", "items": items, "description": description}
 
 
-def _enum(title: str, description: str, names: dict[str, int]) -> Schema:
-    return {
-        "title": title,
-        "description": description,
-        "oneOf": [{"title": n, "const": v} for n, v in names.items()],
-    }
-
-
 def time_schema(description: str) -> Schema:
     """Foxglove ``time``: non-negative seconds and nanoseconds."""
     return _obj(
@@ -85,249 +76,6 @@ def time_schema(description: str) -> Schema:
         {
             "sec": {"type": "integer", "minimum": 0},
             "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
-        },
-    )
-
-
-def duration_schema(description: str) -> Schema:
-    """Foxglove ``duration``: signed 32-bit seconds, non-negative nanoseconds."""
-    return _obj(
-        "duration",
-        description,
-        {
-            "sec": {"type": "integer", "minimum": -2_147_483_648, "maximum": 2_147_483_647},
-            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
-        },
-    )
-
-
-def _xyz(title: str, description: str, what: str) -> Schema:
-    return _obj(title, description, {a: _num(f"{a} {what}") for a in "xyz"})
-
-
-def vector3_schema(description: str) -> Schema:
-    """``foxglove.Vector3`` (m or a scale factor, depending on the field)."""
-    return _xyz("foxglove.Vector3", description, "coordinate length")
-
-
-def point3_schema(description: str) -> Schema:
-    """``foxglove.Point3`` (m)."""
-    return _xyz("foxglove.Point3", description, "coordinate position")
-
-
-def quaternion_schema(description: str) -> Schema:
-    """``foxglove.Quaternion`` (x, y, z, w)."""
-    return _obj("foxglove.Quaternion", description, {a: _num(f"{a} value") for a in "xyzw"})
-
-
-def pose_schema(description: str) -> Schema:
-    """``foxglove.Pose``: position (m) and orientation."""
-    return _obj(
-        "foxglove.Pose",
-        description,
-        {
-            "position": vector3_schema("Point denoting position in 3D space"),
-            "orientation": quaternion_schema("Quaternion denoting orientation in 3D space"),
-        },
-    )
-
-
-def color_schema(description: str) -> Schema:
-    """``foxglove.Color``: r, g, b, a in [0, 1]."""
-    names = {"r": "Red", "g": "Green", "b": "Blue", "a": "Alpha"}
-    return _obj(
-        "foxglove.Color",
-        description,
-        {k: _num(f"{v} value between 0 and 1") for k, v in names.items()},
-    )
-
-
-def _primitive(title: str, description: str, fields: dict[str, Schema]) -> Schema:
-    return _obj(title, description, {"pose": pose_schema("Position of the primitive"), **fields})
-
-
-def _primitives() -> dict[str, Schema]:
-    """Every ``foxglove.*Primitive`` keyed by its array name in ``foxglove.SceneEntity``."""
-    color = color_schema("Color of the primitive")
-    line_types = {"LINE_STRIP": 0, "LINE_LOOP": 1, "LINE_LIST": 2}
-    return {
-        "arrows": _primitive(
-            "foxglove.ArrowPrimitive",
-            "A primitive representing an arrow",
-            {
-                "shaft_length": _num("Length of the arrow shaft"),
-                "shaft_diameter": _num("Diameter of the arrow shaft"),
-                "head_length": _num("Length of the arrow head"),
-                "head_diameter": _num("Diameter of the arrow head"),
-                "color": color,
-            },
-        ),
-        "cubes": _primitive(
-            "foxglove.CubePrimitive",
-            "A primitive representing a cube or rectangular prism",
-            {"size": vector3_schema("Size of the cube along each axis"), "color": color},
-        ),
-        "spheres": _primitive(
-            "foxglove.SpherePrimitive",
-            "A primitive representing a sphere or ellipsoid",
-            {
-                "size": vector3_schema("Size (diameter) of the sphere along each axis"),
-                "color": color,
-            },
-        ),
-        "cylinders": _primitive(
-            "foxglove.CylinderPrimitive",
-            "A primitive representing a cylinder, elliptic cylinder, or truncated cone",
-            {
-                "size": vector3_schema("Size of the cylinder's bounding box"),
-                "bottom_scale": _num("0-1, ratio of the diameter of the cylinder's bottom face"),
-                "top_scale": _num("0-1, ratio of the diameter of the cylinder's top face"),
-                "color": color,
-            },
-        ),
-        "lines": _primitive(
-            "foxglove.LinePrimitive",
-            "A primitive representing a series of points connected by lines",
-            {
-                "type": _enum(
-                    "foxglove.LineType", "Drawing primitive to use for lines", line_types
-                ),
-                "thickness": _num("Line thickness"),
-                "scale_invariant": _bool("Indicates whether thickness is in pixels (not m)"),
-                "points": _array(point3_schema("A point"), "Points along the line"),
-                "color": color,
-                "colors": _array(color_schema("A color"), "Per-point colors (optional)"),
-                "indices": _array(
-                    {"type": "integer", "minimum": 0}, "Indices into points and colors"
-                ),
-            },
-        ),
-        "triangles": _primitive(
-            "foxglove.TriangleListPrimitive",
-            "A primitive representing a set of triangles or a surface tiled by triangles",
-            {
-                "points": _array(point3_schema("A vertex"), "Vertices of the triangles"),
-                "color": color,
-                "colors": _array(color_schema("A color"), "Per-vertex colors (optional)"),
-                "indices": _array({"type": "integer", "minimum": 0}, "Indices into points"),
-            },
-        ),
-        "texts": _primitive(
-            "foxglove.TextPrimitive",
-            "A primitive representing a text label",
-            {
-                "billboard": _bool("Whether the text should respect pose.orientation"),
-                "font_size": _num("Font size (height of one line of text)"),
-                "scale_invariant": _bool("Indicates whether font_size is in pixels (not m)"),
-                "color": color,
-                "text": _str("Text"),
-            },
-        ),
-        "models": _primitive(
-            "foxglove.ModelPrimitive",
-            "A primitive representing a 3D model file loaded from an external URL or embedded data",
-            {
-                "scale": vector3_schema("Scale factor to apply to the model along each axis"),
-                "color": color_schema("Solid color to use for the whole model"),
-                "override_color": _bool("Whether to use the color instead of the model's colors"),
-                "url": _str("URL pointing to model file (either url or data should be provided)"),
-                "media_type": _str("Media type of embedded model (e.g. model/gltf-binary)"),
-                "data": {
-                    "type": "string",
-                    "contentEncoding": "base64",
-                    "description": "Embedded model (either url or data should be provided)",
-                },
-            },
-        ),
-    }
-
-
-PRIMITIVE_KINDS: tuple[str, ...] = tuple(_primitives())
-"""Array names of the primitives of a ``foxglove.SceneEntity``, in schema order."""
-
-
-def scene_entity_schema() -> Schema:
-    """``foxglove.SceneEntity``."""
-    prims = _primitives()
-    return _obj(
-        "foxglove.SceneEntity",
-        "A visual element in a 3D scene",
-        {
-            "timestamp": time_schema("Timestamp of the entity"),
-            "frame_id": _str("Frame of reference"),
-            "id": _str("Identifier for the entity"),
-            "lifetime": duration_schema("Length of time (0 = forever)"),
-            "frame_locked": _bool("Whether the entity should keep its location in the frame"),
-            "metadata": _array(
-                _obj(
-                    "foxglove.KeyValuePair",
-                    "A key with its associated value",
-                    {"key": _str("Key"), "value": _str("Value")},
-                ),
-                "Additional user-provided metadata",
-            ),
-            **{k: _array(v, f"{v['title']} elements") for k, v in prims.items()},
-        },
-    )
-
-
-def scene_update_schema() -> Schema:
-    """``foxglove.SceneUpdate``: deletions then entities."""
-    deletion = _obj(
-        "foxglove.SceneEntityDeletion",
-        "Command to remove previously published entities",
-        {
-            "timestamp": time_schema("Timestamp of the deletion"),
-            "type": _enum(
-                "foxglove.SceneEntityDeletionType",
-                "Type of deletion action to perform",
-                {"MATCHING_ID": 0, "ALL": 1},
-            ),
-            "id": _str("Identifier which must match if type is MATCHING_ID"),
-        },
-    )
-    return _obj(
-        "foxglove.SceneUpdate",
-        "An update to the entities displayed in a 3D scene",
-        {
-            "deletions": _array(deletion, "Scene entities to delete"),
-            "entities": _array(scene_entity_schema(), "Scene entities to add or replace"),
-        },
-    )
-
-
-def frame_transforms_schema() -> Schema:
-    """``foxglove.FrameTransforms``: a list of ``foxglove.FrameTransform``."""
-    transform = _obj(
-        "foxglove.FrameTransform",
-        "A transform between two reference frames in 3D space",
-        {
-            "timestamp": time_schema("Timestamp of transform"),
-            "parent_frame_id": _str("Name of the parent frame"),
-            "child_frame_id": _str("Name of the child frame"),
-            "translation": vector3_schema("Translation component of the transform"),
-            "rotation": quaternion_schema("Rotation component of the transform"),
-        },
-    )
-    return _obj(
-        "foxglove.FrameTransforms",
-        "An array of FrameTransform messages",
-        {"transforms": _array(transform, "Array of transforms")},
-    )
-
-
-def log_schema() -> Schema:
-    """``foxglove.Log``."""
-    return _obj(
-        "foxglove.Log",
-        "A log message",
-        {
-            "timestamp": time_schema("Timestamp of log message"),
-            "level": _enum("foxglove.LogLevel", "Log level", LOG_LEVELS),
-            "message": _str("Log message"),
-            "name": _str("Process or node name"),
-            "file": _str("Filename"),
-            "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
         },
     )
 
@@ -445,16 +193,28 @@ class Topic:
     Attributes:
         topic: the MCAP topic name.
         schema_name: the schema name Foxglove keys on.
-        schema_json: the JSON schema text (``jsonschema`` encoding).
+        schema_json: the JSON schema text of a JSON topic (``jsonschema`` encoding);
+            ``""`` for Foxglove's own types, whose protobuf schema the SDK writes.
     """
 
     topic: str
     schema_name: str
-    schema_json: str
+    schema_json: str = ""
+
+    @property
+    def message_encoding(self) -> str:
+        """``json`` for our topics, ``protobuf`` for Foxglove's own types."""
+        return "json" if self.schema_json else "protobuf"
 
     @property
     def schema(self) -> Schema:
-        """The schema as a fresh dict."""
+        """The JSON schema as a fresh dict.
+
+        Raises:
+            ValueError: a protobuf topic (its schema is the SDK's, in the file).
+        """
+        if not self.schema_json:
+            raise ValueError(f"{self.topic}: a protobuf topic has no JSON schema")
         return json.loads(self.schema_json)
 
 
@@ -466,9 +226,9 @@ TOPICS: dict[str, Topic] = {
     "state": _topic("/analyzer/state", state_schema()),
     "tasks": _topic("/analyzer/tasks", tasks_schema()),
     "solver": _topic("/analyzer/solver", solver_schema()),
-    "events": _topic("/analyzer/events", log_schema()),
-    "tf": _topic("/tf", frame_transforms_schema()),
-    "scene": _topic("/scene", scene_update_schema()),
+    "events": Topic("/analyzer/events", "foxglove.Log"),
+    "tf": Topic("/tf", "foxglove.FrameTransforms"),
+    "scene": Topic("/scene", "foxglove.SceneUpdate"),
 }
 """Every topic by short key; the contract with the runner, the reader and the layout."""
 

@@ -26,8 +26,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+import analyzer.model.spatial as sp
 from analyzer.errors import ModelError, did_you_mean
-from analyzer.model import spatial as sp
 from analyzer.model.tree import WORLD, KinematicTree, TreeFrame, build_tree
 from analyzer.model.urdf import UrdfRobot, parse_urdf
 from analyzer.model.visual import Visual

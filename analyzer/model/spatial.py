@@ -17,6 +17,8 @@ expressions small.
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 
@@ -31,24 +33,28 @@ def skew(v: ca.SX | ca.DM | np.ndarray) -> ca.SX | ca.DM:
     )
 
 
-def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
-    """URDF roll-pitch-yaw to a rotation matrix: ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+def rpy_matrix(rpy: Any) -> Any:
+    """URDF roll-pitch-yaw to a rotation matrix: ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (fixed
+    axes x, then y, then z: the URDF ``origin rpy`` and Pinocchio's ``rpyToMatrix``).
+
+    One formula for numbers and symbols: a numpy (3,) array (URDF parsing) gives a (3, 3)
+    numpy array; CasADi SX/MX/DM (task targets) give the same type.
 
     Args:
-        rpy: (3,) roll, pitch, yaw in rad, fixed axes x, y, z (URDF specification).
-
-    Returns:
-        (3, 3) rotation matrix.
+        rpy: roll, pitch, yaw in rad.
     """
-    cr, cp, cy = np.cos(rpy)
-    sr, sp, sy = np.sin(rpy)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+    symbolic = isinstance(rpy, ca.SX | ca.MX | ca.DM)
+    cos, sin = (ca.cos, ca.sin) if symbolic else (np.cos, np.sin)
+    r, p, y = rpy[0], rpy[1], rpy[2]
+    cr, sr, cp, sp, cy, sy = cos(r), sin(r), cos(p), sin(p), cos(y), sin(y)
+    rows = (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
     )
+    if symbolic:
+        return ca.vertcat(*(ca.horzcat(*row) for row in rows))
+    return np.array(rows, dtype=float)
 
 
 def homogeneous(R: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -16,6 +16,9 @@ Decisions (taken to behave like Pinocchio, whose URDF parser is urdfdom):
 * A zero ``axis`` is refused (urdfdom keeps it and the joint does nothing); any other axis
   is normalised. Non-finite numbers in an ``origin`` or ``axis`` are refused.
 * Visual materials are cosmetic: an unknown material name gives the default colour.
+
+Size: one format's reader; most lines are the checks of each element with the error
+message that names the file, the element and what was expected.
 """
 
 from __future__ import annotations

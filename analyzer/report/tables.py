@@ -1,5 +1,8 @@
 """Text views of metrics: side-by-side Markdown table and the end-of-run summary.
 
+Markdown tables are written by :func:`analyzer.report.markdown.table` (the one writer);
+:func:`text_table` is the plain-text one of the terminal.
+
 Both read the same row definitions (:data:`ROWS`), so a metric added there shows up in
 both. Missing or None values print as ``-`` (e.g. a ratio without events).
 """
@@ -8,6 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
+
+from analyzer.report.markdown import table
 
 MISSING = "-"
 
@@ -25,16 +30,6 @@ def text_table(header: Sequence[str], rows: Sequence[Sequence[str]], indent: str
 
     rule = ["-" * w for w in widths[:-1]] + ["-" * len(str(header[-1]))]
     return "\n".join([line(header), line(rule), *(line(r) for r in rows)]) + "\n"
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A Markdown table (``|`` inside cells is escaped)."""
-
-    def line(cells: Sequence[str]) -> str:
-        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
-
-    rule = "|" + "---|" * len(header)
-    return "\n".join([line(header), rule, *(line(r) for r in rows)]) + "\n"
 
 
 def _get(m: Mapping[str, Any], *keys: str) -> Any:
@@ -66,9 +61,20 @@ def _violation(m: Mapping[str, Any]) -> str:
     return MISSING if worst is None else f"{worst[1]:.3g} ({worst[0]})"
 
 
-def _qp_range(m: Mapping[str, Any]) -> str:
+SOLVE_UNITS = {"hqp": "QPs"}
+"""What a controller's ``qp_count`` counts, by controller; the pseudo-inverse family
+(``idv``, ``continuous_inverse``, ``null_space``, ...) solves no QP: it counts cascades."""
+
+
+def _solve_range(m: Mapping[str, Any]) -> str:
+    """The range of ``qp_count`` with what it counts (QPs for HQP, pseudo-inverse cascades
+    for the others; bare when the metrics do not name the controller)."""
     lo, hi = _get(m, "timing", "qp_count_min"), _get(m, "timing", "qp_count_max")
-    return MISSING if lo is None else f"{lo}-{hi}"
+    if lo is None:
+        return MISSING
+    controller = _get(m, "case", "controller")
+    unit = "" if not controller else SOLVE_UNITS.get(controller, "cascades")
+    return f"{lo}-{hi} {unit}".rstrip()
 
 
 def _ratio(m: Mapping[str, Any]) -> str:
@@ -109,7 +115,7 @@ ROWS: list[tuple[str, Callable[[Mapping[str, Any]], str]]] = [
     ("max priority violation", _violation),
     ("median step time [µs]", lambda m: format_number(_get(m, "timing", "median_s"), ".1f", 1e6)),
     ("p99 step time [µs]", lambda m: format_number(_get(m, "timing", "p99_s"), ".1f", 1e6)),
-    ("QPs per step", _qp_range),
+    ("solves per step", _solve_range),
 ]
 """(label, formatter of a metrics dict) of each row."""
 
@@ -121,11 +127,8 @@ def compare_table(metrics_by_name: Mapping[str, Mapping[str, Any]]) -> str:
         metrics_by_name: run label -> metrics dict (:func:`analyzer.metrics.compute_metrics`).
     """
     names = list(metrics_by_name)
-    rows = [
-        [label, *(cell(metrics_by_name[n]).replace("|", "/") for n in names)]
-        for label, cell in ROWS
-    ]
-    return markdown_table(["metric", *names], rows)
+    rows = [[label, *(cell(metrics_by_name[n]) for n in names)] for label, cell in ROWS]
+    return table(["metric", *names], rows)
 
 
 def format_metrics_summary(metrics: Mapping[str, Any]) -> str:

@@ -4,8 +4,8 @@ Rooms of the run, in the order data flows:
 
 * :mod:`analyzer.simulation.setup`: case -> model, tasks, controller, schedule, compiled task
   Function (:func:`prepare`);
-* :mod:`analyzer.simulation.step`: the HQP controller's ONE step Function per plan
-  (:class:`~analyzer.simulation.step.StepRunner`), open-loop walks for export and benches;
+* :mod:`analyzer.simulation.open_loop`: open-loop walks of a schedule for export and benches
+  (the HQP controller's compiled step is :mod:`analyzer.controllers.hqp.compiled_step`);
 * :mod:`analyzer.simulation.loop`: the closed loop (:func:`~analyzer.simulation.loop.simulate`);
 * :mod:`analyzer.simulation.integrators`: one control period of the plant;
 * :mod:`analyzer.simulation.record`: the columnar record the loop fills and the log, the metrics
@@ -28,7 +28,9 @@ from analyzer.case import Case
 from analyzer.errors import RunInterrupted
 from analyzer.fileio import atomic_write_text, naming_file
 from analyzer.log.lock import run_folder_lock
-from analyzer.simulation.loop import RunResult, case_metadata, simulate
+from analyzer.simulation.loop import simulate
+from analyzer.simulation.metadata import case_metadata
+from analyzer.simulation.result import RunResult
 from analyzer.simulation.setup import Setup, prepare
 
 
@@ -78,10 +80,16 @@ def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult
 
 
 def run_prepared(
-    setup: Setup, out_root: Path | None, *, progress: bool = True, figures: bool = True
+    setup: Setup,
+    out_root: Path | None,
+    *,
+    progress: bool = True,
+    figures: bool = True,
+    live: Any = None,
 ) -> RunResult:
     """Simulate a prepared case into ``out_root/<name>/`` (MCAP, metrics.json, figures),
-    or in memory when ``out_root`` is None (nothing written).
+    or in memory when ``out_root`` is None (nothing written). ``live``: an
+    :class:`analyzer.log.LiveView` serving the logged run (with ``out_root`` only).
 
     Raises:
         RunInterrupted: SIGINT/SIGTERM; the log and ``metrics.json`` (``"complete":
@@ -96,15 +104,18 @@ def run_prepared(
     out_dir = Path(out_root) / setup.case.name
     with run_folder_lock(out_dir):  # one writer per run folder (a second run exits 2)
         try:
-            result = simulate_logged(setup, out_dir / "run.mcap", progress=progress)
+            result = simulate_logged(setup, out_dir / "run.mcap", progress=progress, live=live)
         except RunInterrupted as stop:
             stop.result = _finish(stop.result, out_dir, figures=False)
             raise
         return _finish(result, out_dir, figures)
 
 
-def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunResult:
-    """Run the loop of a prepared case and log it into ``mcap`` (metrics not computed).
+def simulate_logged(
+    setup: Setup, mcap: Path, *, progress: bool = True, live: Any = None
+) -> RunResult:
+    """Run the loop of a prepared case and log it into ``mcap`` (metrics not computed),
+    and to ``live`` (an :class:`analyzer.log.LiveView`) when given.
 
     The MCAP file is finished (indexed) even if the loop raises or is interrupted.
 
@@ -113,7 +124,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
     """
     from analyzer.log import RunLogger
     from analyzer.log.foxglove import obstacle_entity
-    from analyzer.simulation.loop import run_environment
+    from analyzer.simulation.metadata import run_environment
 
     case, model = setup.case, setup.model
     extra = [t.obstacle_geometry() for t in setup.tasks.values() if hasattr(t, "obstacle_geometry")]
@@ -127,6 +138,7 @@ def simulate_logged(setup: Setup, mcap: Path, *, progress: bool = True) -> RunRe
         visuals=model.visuals,
         extra_entities=[obstacle_entity(g) for g in extra],
         tf_rate_hz=case.tf_rate_hz,
+        live=live,
     )
     try:
         with naming_file(mcap), logger as log:

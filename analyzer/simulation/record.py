@@ -20,16 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from analyzer.log.reader import LoggedEvent, RunData, TaskSeries
+from analyzer.log.reader import LoggedEvent, RunData, TaskSeries, logged_joint_names
 from analyzer.metrics.violation import violated_levels
 from analyzer.stack import Stack
-
-
-def box_violation(r: Any, lower: Any, upper: Any, maximum: Any = np.maximum) -> Any:
-    """Componentwise distance of ``r`` to the box [lower, upper] (0 inside): the rows of a
-    task's residual, ``|box_violation(A u, lower, upper)|`` (the priority-violation
-    metric's quantity). Numpy arrays, or CasADi expressions with ``maximum = ca.fmax``."""
-    return maximum(lower - r, 0.0) + maximum(r - upper, 0.0)
 
 
 def _first_rows(series: TaskSeries, k: int) -> TaskSeries:
@@ -227,4 +220,5 @@ class RunRecord:
             control_level=self.level,
             complete=complete,
             attachments=tuple(attachments),
+            joint_names=logged_joint_names(case),  # as the reader names them
         )

@@ -1,62 +1,81 @@
-"""Setup of a run: case -> model, tasks, controller, schedule and compiled task evaluation.
+"""Setup of a run: case -> model, tasks, controller, schedule and the case's task model.
 
 :func:`prepare` validates everything that needs the model (tasks, frames, controller
-options, schedule events the controller cannot run) and builds the compiled task
-evaluation; it writes nothing, so a bad case fails before any result folder exists.
+options, schedule events the controller cannot run), builds the task model
+(:func:`analyzer.tasks.model.build_task_model`: the compiled task Function) and binds it
+to a controller that compiles its own step on it (``bind``, the HQP controller in mode
+``"step"``); it writes nothing, so a bad case fails before any result folder exists.
+:func:`task_parameters` / :class:`ParameterCache` fill the task parameters p at a time,
+:func:`step_input` builds the input the run loop hands a controller (tests, benches).
 """
 
 from __future__ import annotations
 
-import functools
 import itertools
-import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from analyzer.case import Case
-from analyzer.controllers import CONTROLLERS, TaskRows, controller_class
+from analyzer.codegen import CompiledEvaluator, maybe_compile
+from analyzer.controllers import CONTROLLERS, StepInput, controller_class
 from analyzer.errors import CaseError, ModelError
 from analyzer.schedule import Schedule
-from analyzer.simulation.evaluator import CompiledEvaluator, compile_for_run
 from analyzer.stack import Stack
-from analyzer.tasks.base import consistent_bounds
+from analyzer.tasks.model import TaskLayout, TaskModel, TaskOutputs, build_task_model, task_rows
+from analyzer.tasks.singular_split import expand_stack
 
-
-@dataclass(frozen=True)
-class TaskLayout:
-    """Where one task's numbers sit in the outputs of the compiled task Function."""
-
-    name: str
-    rows: slice
-    dims: slice
-    signal: int | None
-    equality: bool
+if TYPE_CHECKING:
+    from analyzer.controllers.base import Controller
+    from analyzer.model import RobotModel
+    from analyzer.tasks.base import Task
 
 
 @dataclass
 class Setup:
-    """Everything a run needs, built and validated by :func:`prepare`."""
+    """Everything a run needs, built and validated by :func:`prepare`.
+
+    Attributes:
+        case, model, tasks, controller, schedule: the case, its robot model, its tasks by
+            name (case order), its controller (bound to ``task_model`` when it has
+            ``bind``) and its schedule.
+        task_model: the case's task model (:class:`analyzer.tasks.model.TaskModel`).
+        link_poses: q -> the pose (4x4) of every link (log, scene).
+        dynamics: the compiled (q, dq) -> (M, h) at the acceleration/torque levels.
+        x0: every task's value at the initial state (relative targets start there).
+    """
 
     case: Case
-    model: Any
-    tasks: dict[str, Any]
-    controller: Any
+    model: RobotModel
+    tasks: dict[str, Task]
+    controller: Controller
     schedule: Schedule
-    task_eval: CompiledEvaluator
-    layouts: tuple[TaskLayout, ...]
+    task_model: TaskModel
     link_poses: Callable[[np.ndarray], Mapping[str, np.ndarray]]
     dynamics: CompiledEvaluator | None
     x0: dict[str, np.ndarray]
-    split: dict[str, Any] = field(default_factory=dict)
 
-    @functools.cached_property
-    def row_specs(self) -> dict[str, tuple[TaskLayout, float]]:
-        """Per task (case order): its layout and sqrt(weight) (the scale of its rows)."""
-        return {lay.name: (lay, math.sqrt(self.tasks[lay.name].weight)) for lay in self.layouts}
+    @property
+    def layouts(self) -> tuple[TaskLayout, ...]:
+        """The task model's layouts (where each task's numbers sit in its outputs)."""
+        return self.task_model.layouts
+
+    @property
+    def split(self) -> Mapping[str, Any]:
+        """The tasks the task model splits by their singular directions."""
+        return self.task_model.split
+
+    @property
+    def task_eval(self) -> CompiledEvaluator:
+        """The compiled task Function's evaluator (of the task model)."""
+        return self.task_model.evaluator
+
+    def evaluate_tasks(self, q: np.ndarray, dq: np.ndarray, p: np.ndarray) -> TaskOutputs:
+        """The compiled task Function at (q, dq) with task parameters p (reused arrays)."""
+        return self.task_model.evaluate(q, dq, p)
 
 
 def prepare(case: Case, *, codegen: bool = True) -> Setup:
@@ -134,231 +153,48 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
     from analyzer.claims import check_claims
 
     check_claims(case, tasks, model.nq)
-    task_eval, layouts, dynamics = build_task_function(case, model, tasks, codegen)
+    task_model, dynamics = build_task_model(case.level, model, tasks, codegen)
     link_poses = build_link_poses(case, model, codegen)
     dq0 = np.zeros(model.nq) if case.initial_dq is None else np.array(case.initial_dq)
     p0 = np.concatenate([np.zeros(t.n_params) for t in tasks.values()] or [np.zeros(0)])
-    _, _, _, values, _, _, _ = task_eval(q0, dq0, p0)[:7]
-    x0 = {lay.name: np.array(values[lay.dims]) for lay in layouts}
-    split = {n: t.singular for n, t in tasks.items() if getattr(t, "singular", None)}
+    values = task_model.evaluate(q0, dq0, p0).value
+    x0 = {lay.name: np.array(values[lay.dims]) for lay in task_model.layouts}
+    bind = getattr(controller, "bind", None)
+    if bind is not None:  # the controller compiles its own step on the task model
+        bind(task_model)
     return Setup(
-        case,
-        model,
-        tasks,
-        controller,
-        schedule,
-        task_eval,
-        layouts,
-        link_poses,
-        dynamics,
-        x0,
-        split,
+        case=case,
+        model=model,
+        tasks=tasks,
+        controller=controller,
+        schedule=schedule,
+        task_model=task_model,
+        link_poses=link_poses,
+        dynamics=dynamics,
+        x0=x0,
     )
 
 
-def build_task_function(case: Case, model: Any, tasks: Mapping[str, Any], codegen: bool):
-    """One SX Function (q, dq, p) -> (A, lower, upper, value, target, error, signal[, M, h],
-    unusable) (``unusable``: :func:`unusable_count`).
-
-    The generated Functions have fixed names (``task_eval``, ``dynamics``, ``link_poses``):
-    the compiled-library cache is keyed by the generated C, so two cases (or two runs of
-    one case with another duration) with the same expressions share one library.
-    """
-    nq = model.nq
-    q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq)
-    n_params = sum(t.n_params for t in tasks.values())
-    p = ca.SX.sym("p", n_params)
-    A, lo, up, val, tgt, err, sig = [], [], [], [], [], [], []
-    layouts = []
-    row = dim = off = 0
-    for name, task in tasks.items():
-        ex = task.expressions(model, q, dq, p[off : off + task.n_params], case.level)
-        off += task.n_params
-        m, d = ex.A.shape[0], ex.value.shape[0]
-        A.append(ex.A)
-        # an inequality row's bounds never cross (tasks.base.consistent_bounds, the last resort)
-        lower, upper = ex.lower, ex.upper
-        if not task.equality:
-            lower, upper = consistent_bounds(lower, upper)
-        lo.append(lower)
-        up.append(upper)
-        val.append(ex.value)
-        tgt.append(ex.target)
-        err.append(ex.error)
-        signal = None
-        if ex.signal is not None:
-            signal = len(sig)
-            sig.append(ex.signal)
-        layouts.append(
-            TaskLayout(name, slice(row, row + m), slice(dim, dim + d), signal, task.equality)
-        )
-        row += m
-        dim += d
-    outs = [
-        ca.vertcat(*A),
-        ca.vertcat(*lo),
-        ca.vertcat(*up),
-        ca.vertcat(*val),
-        ca.vertcat(*tgt),
-        ca.vertcat(*err),
-        ca.vertcat(*sig) if sig else ca.SX.zeros(1),
-    ]
-    names = ["A", "lower", "upper", "value", "target", "error", "signal"]
-    dynamics = None
-    if case.level != "velocity":
-        outs += [model.mass_matrix()(q), model.bias_forces()(q, dq)]
-        names += ["M", "h"]
-        dyn = ca.Function(
-            "dynamics",
-            [q, dq],
-            [model.mass_matrix()(q), model.bias_forces()(q, dq)],
-            ["q", "dq"],
-            ["M", "h"],
-        )
-        dynamics = CompiledEvaluator(compile_for_run(dyn, codegen))
-    outs.append(unusable_count(q, dq, outs[0], outs[1], outs[2]))
-    names.append("unusable")
-    f = ca.Function(
-        "task_eval",
-        [q, dq, p],
-        [ca.densify(o) for o in outs],
-        ["q", "dq", "p"],
-        names,
-    )
-    return CompiledEvaluator(compile_for_run(f, codegen)), tuple(layouts), dynamics
-
-
-def unusable_count(q: ca.SX, dq: ca.SX, A: ca.SX, lower: ca.SX, upper: ca.SX) -> ca.SX:
-    """How many numbers of a step's state and task rows a solver must not get: NaN or inf
-    in q, dq or A, NaN in a bound (an infinite bound is a one-sided row); 0 when usable.
-
-    ``|x| < inf`` and ``x <= inf`` are false for NaN (IEEE comparisons), so the count is
-    exact in the generated C as in CasADi's virtual machine (``|x| >= 0`` would not do:
-    CasADi simplifies it to 1). Structural zeros count as the zeros they are.
-    """
-    finite = [ca.vec(ca.fabs(ca.densify(x)) < np.inf) for x in (q, dq, A)]
-    not_nan = [ca.vec(ca.densify(x) <= np.inf) for x in (lower, upper)]
-    flags = ca.vertcat(*finite, *not_nan)
-    return flags.numel() - ca.sum1(flags)
-
-
-def build_link_poses(case: Case, model: Any, codegen: bool):
+def build_link_poses(
+    case: Case, model: RobotModel, codegen: bool
+) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
+    """q -> the world pose (4x4) of every link of ``model`` (``/tf``, the scene), compiled."""
     q = ca.SX.sym("q", model.nq)
     links = list(model.link_names)
     f = ca.Function(
         "link_poses",
         [q],
-        [ca.horzcat(*[model.frame_pose(n)(q) for n in links])],
+        [ca.densify(ca.horzcat(*[model.frame_pose(n)(q) for n in links]))],
         ["q"],
         ["poses"],
     )
-    ev = CompiledEvaluator(compile_for_run(f, codegen))
+    ev = CompiledEvaluator(maybe_compile(f, codegen))
 
     def link_poses(qk: np.ndarray) -> dict[str, np.ndarray]:
         (out,) = ev(qk)
         return {n: out[:, 4 * i : 4 * i + 4].copy() for i, n in enumerate(links)}
 
     return link_poses
-
-
-def sub_tasks(name: str) -> tuple[str, str]:
-    """The sub-tasks of a task ``name`` split by its singular directions: ``name.ns`` (the
-    non-singular directions) and ``name.s`` (the singular one)."""
-    return f"{name}.ns", f"{name}.s"
-
-
-def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
-    """Replace each split task ``n`` by its sub-tasks ``n.ns`` and ``n.s`` in the same level."""
-    if not split:
-        return stack
-    return tuple(
-        tuple(x for n in level for x in (sub_tasks(n) if n in split else (n,))) for level in stack
-    )
-
-
-def state_activations(setup: Setup, sig: np.ndarray) -> dict[str, float]:
-    """The state-driven activation of every task that declares one, from the task
-    Function's ``signal`` output (split sub-tasks: :func:`task_rows`)."""
-    activation: dict[str, float] = {}
-    for lay in setup.layouts:
-        task = setup.tasks[lay.name]
-        if lay.signal is not None and task.activation is not None:
-            activation[lay.name] = float(task.activation_value(float(sig[lay.signal])))
-    return activation
-
-
-def task_rows(setup: Setup, A, lo, up, sig) -> tuple[dict[str, TaskRows], dict[str, float]]:
-    """The rows of every task at a step and the state-driven activations; a task split by
-    its singular directions (Kim 2019 eq. (20)-(22)) adds, just before it, the rows of its
-    sub-tasks ``n.ns`` and ``n.s`` and the activation of ``n.s`` (:func:`split_task`).
-
-    A task weight w within its level scales its rows by sqrt(w): the level then minimises
-    sum_i w_i |slack_i|^2 while every row keeps its own feasible set. The rows are new
-    arrays (the evaluator reuses its outputs).
-    """
-    activation = state_activations(setup, sig)
-    rows: dict[str, TaskRows] = {}
-    for name in setup.row_specs:
-        r = scaled_rows(setup, name, A, lo, up)
-        if name in setup.split:
-            split = split_task(setup, r)
-            rows[split.ns.name], rows[split.s.name] = split.ns, split.s
-            activation[split.s.name] = split.activation
-        rows[name] = r
-    return rows, activation
-
-
-def scaled_rows(setup: Setup, name: str, A, lo, up) -> TaskRows:
-    """Task ``name``'s rows of the task Function's outputs, scaled by sqrt(weight)
-    (new arrays)."""
-    lay, sw = setup.row_specs[name]
-    return TaskRows(name, sw * A[lay.rows], sw * lo[lay.rows], sw * up[lay.rows], lay.equality)
-
-
-@dataclass(frozen=True)
-class SplitTask:
-    """A task split by its singular directions at one step (Kim 2019 Sec. IV-B).
-
-    Attributes:
-        ns, s: the rows of the sub-tasks ``n.ns`` (non-singular directions) and ``n.s``
-            (the singular one), from the task's scaled rows.
-        manipulability: ``sqrt(det(A Aᵀ))`` of the task's rows as the controller sees
-            them (scaled by sqrt(weight)).
-        activation: the activation of ``n.s`` from the manipulability.
-    """
-
-    ns: TaskRows
-    s: TaskRows
-    manipulability: float
-    activation: float
-
-
-def split_task(setup: Setup, rows: TaskRows) -> SplitTask:
-    """The split of a task's (scaled) rows into its sub-tasks (Kim 2019 eq. (20)-(22),
-    :func:`analyzer.tasks.singular_split.split_singular`) and the activation of the
-    singular one (Kim 2019 Fig. 5(b))."""
-    from analyzer.activation import manipulability_activation
-    from analyzer.tasks.singular_split import manipulability, split_singular, split_sizes
-
-    spec = setup.split[rows.name]
-    m, n = rows.A.shape
-    if not np.isfinite(rows.A).all():  # no QR: NaN sub-tasks, the step fails naming the task
-        nan = [
-            (np.full((k, n), np.nan), np.full(k, np.nan), np.full(k, np.nan))
-            for k in split_sizes(m)
-        ]
-        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = nan
-        w = math.nan
-    else:
-        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(rows.A, rows.lower, rows.upper)
-        w = manipulability(rows.A)
-    ns, s = sub_tasks(rows.name)
-    return SplitTask(
-        TaskRows(ns, a_ns, l_ns, u_ns, rows.equality),
-        TaskRows(s, a_s, l_s, u_s, rows.equality),
-        w,
-        float(manipulability_activation(w, spec.w_min, spec.w_max)),
-    )
 
 
 def task_parameters(setup: Setup, t: float) -> np.ndarray:
@@ -389,3 +225,45 @@ class ParameterCache:
                 self._p[self._slices[i]] = task.parameters(t, x0)
                 self._spans[i] = task.steady_span(t)
         return self._p.copy()
+
+
+def step_input(
+    setup: Setup,
+    t: float,
+    q: np.ndarray,
+    dq: np.ndarray,
+    *,
+    stacks: tuple[Stack, Stack, float] | None = None,
+) -> StepInput:
+    """The step input with rows (numpy) the run loop would build at time ``t`` (s) and
+    state ``(q, dq)`` for a controller that needs rows (tests, benches).
+
+    Args:
+        setup: a prepared case (:func:`prepare`).
+        t: time in s (targets and, unless ``stacks`` is given, the schedule state).
+        q, dq: joint positions and velocities.
+        stacks: ``(old, new, beta)`` to use instead of the schedule's state at ``t``
+            (nominal stacks; split tasks are expanded as in the run loop).
+
+    Returns:
+        The input, with copies of every array (safe to keep).
+    """
+    q, dq = np.asarray(q, float), np.asarray(dq, float)
+    out = setup.evaluate_tasks(q, dq, task_parameters(setup, t))
+    rows, activation = task_rows(setup.task_model, out.A, out.lower, out.upper, out.signal)
+    if stacks is None:
+        state = setup.schedule.state(t)
+        stacks = (state.old, state.new, state.beta)
+    old, new, beta = stacks
+    return StepInput(
+        t=float(t),
+        q=q.copy(),
+        dq=dq.copy(),
+        tasks=rows,
+        old=expand_stack(old, setup.split),
+        new=expand_stack(new, setup.split),
+        beta=float(beta),
+        activation=activation,
+        mass_matrix=None if out.M is None else out.M.copy(),
+        bias=None if out.h is None else out.h.copy(),
+    )

@@ -8,22 +8,28 @@ run's ``metrics.json``. It never raises for a failing run: the row gets ``status
 (a run that finished has the status of :func:`~analyzer.sweep.table.run_status`).
 
 Engines yield one outcome per run as runs end (:func:`run_one`: ``status``
-:data:`~analyzer.workers.DONE`, :data:`~analyzer.workers.STOPPED` or
-:data:`~analyzer.workers.NOT_RUN`, ``label`` the run id, ``row`` the table row or None).
-Each takes the caller's stop requests (:func:`analyzer.simulation.loop.stop_requests`):
+:data:`~analyzer.workers.DONE`, :data:`~analyzer.workers.STOPPED`,
+:data:`~analyzer.workers.NOT_RUN` or, from a pool only, :data:`~analyzer.workers.KILLED`;
+``label`` the run id, ``row`` the table row or None).
+Each takes the caller's stop requests (:func:`analyzer.simulation.signals.stop_requests`):
 
 * :func:`sequential_outcomes`: in this process (``--jobs 1``); a signal stops the run in
   progress after its step (it shares the caller's requests) and no other starts;
 * :func:`pool_outcomes`: a stoppable ``spawn`` process pool
   (:func:`analyzer.workers.run_stoppable`; CasADi is not fork-safe once its plugins are
   loaded): the same in every worker, the signal forwarded when it reached the main only;
+  a second SIGINT kills the workers (:data:`~analyzer.workers.KILLED`: an ``error`` row,
+  the run's ``run.mcap`` cut at its last whole chunk, for ``analyzer recover``); the
+  workers die with the sweep (a SIGKILL of it leaves none);
 * :func:`dask_outcomes`: ``distributed.Client(address)``; workers must see the sweep folder
   (shared file system) and have the project installed. A worker that dies loses only its
   run: Dask reschedules it (``distributed.scheduler.allowed-failures``), then reports
   ``KilledWorker``, which becomes an ``error`` row. On a stop request the futures not
   finished are cancelled (:data:`~analyzer.workers.NOT_RUN`); Dask does not interrupt a run
   a worker has already started (it ends there, its result is dropped), and a signal to a
-  Dask worker is Dask's to handle.
+  Dask worker is Dask's to handle. The worker processes of a ``LocalCluster`` the caller
+  made end on their own when the caller is SIGKILLed (``distributed`` exits a worker
+  whose parent's pipe closes: measured, all gone within 2 s).
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from analyzer.errors import RunInterrupted
 from analyzer.fileio import atomic_write_text
 from analyzer.sweep.derived import derived_columns
 from analyzer.sweep.table import flatten, run_status
-from analyzer.workers import DONE, NOT_RUN, POLL_S, STOPPED, run_stoppable
+from analyzer.workers import DONE, KILLED, NOT_RUN, POLL_S, STOPPED, killed_by, run_stoppable
 
 RUNS_FOLDER = "runs"
 
@@ -114,12 +120,12 @@ def run_one(job: RunJob) -> dict[str, Any]:
     ``metrics.json`` exactly as ``analyzer run`` writes them (no figures); with
     ``logs=False`` the run goes to a temporary folder and only ``metrics.json`` is kept.
     A SIGINT or SIGTERM caught before the run starts (the stop requests of the caller or
-    of the pool worker, :func:`analyzer.simulation.loop.stop_requests`) skips it
+    of the pool worker, :func:`analyzer.simulation.signals.stop_requests`) skips it
     (:data:`NOT_RUN`, nothing written); one caught during the run stops it after the
     current step (:data:`STOPPED`: its files are written with ``"complete": false`` and
     its row is an error naming the signal and the time).
     """
-    from analyzer.simulation.loop import stop_requests
+    from analyzer.simulation.signals import stop_requests
 
     prepare, _ = run_loop()
     with stop_requests() as stop:
@@ -185,7 +191,7 @@ def _keep_metrics(source: Path, folder: Path) -> None:
 def sequential_outcomes(jobs: Sequence[RunJob]) -> Generator[dict[str, Any], None, None]:
     """Run the jobs one after the other in this process (benchmarks, ``--jobs 1``).
 
-    Inside the caller's :func:`~analyzer.simulation.loop.stop_requests` block,
+    Inside the caller's :func:`~analyzer.simulation.signals.stop_requests` block,
     :func:`run_one` shares its requests: a signal stops the run in progress after its
     step and every later job is not run.
     """
@@ -207,9 +213,13 @@ def pool_outcomes(
 
 
 def _pool_outcome(job: RunJob, future: concurrent.futures.Future) -> dict[str, Any]:
-    """The outcome of a pool job whose future is done (cancelled: not started)."""
+    """The outcome of a pool job whose future is done (cancelled: not started; its worker
+    killed by an immediate stop: :data:`KILLED`, an error row)."""
     if future.cancelled():
         return outcome(job, NOT_RUN)
+    signum = killed_by(future)
+    if signum is not None:
+        return outcome(job, KILLED, error_row(job, str(future.exception())), signum=signum)
     try:
         return future.result()
     except concurrent.futures.process.BrokenProcessPool as exc:

@@ -4,7 +4,11 @@ For each swept key whose values are numbers (at least two distinct), one PNG
 ``<key>.png`` with one panel per main metric (:data:`analyzer.sweep.derived.MAIN_METRICS`)
 against that key, one line per combination of the other (varying) keys. An axis is
 logarithmic when its positive values span a decade or more; the x axis also when the swept
-values are a geometric progression (``dt`` halved twice), so a power law is a line.
+values are a geometric progression (``dt`` halved twice), so a power law is a line. Each
+line of a panel has its own colour, hollow marker and dash (:func:`line_style`), and a
+panel whose lines draw the same curve (:func:`coinciding`) says so above it
+(``idv = hqp = linear (lines coincide)``): methods that give the same numbers do not hide
+one another.
 
 ``SWEEP.md`` holds the table (swept keys, status, main metrics; every column is in
 ``sweep.csv``), the figures and, per line of the largest in-window jump, its log-log
@@ -27,13 +31,19 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from analyzer.report.figures import DPI, save_figure
+from analyzer.report.figures import DPI, LINE_STYLES, save_figure
+from analyzer.report.markdown import table
 from analyzer.report.tables import format_number
 from analyzer.sweep.derived import MAIN_METRICS
 from analyzer.sweep.spec import SweepSpec, describe, split_key
 from analyzer.sweep.table import STATUSES
 
 SLOPE_METRIC = "sweep.window_max_jump"
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+"""Marker of each line of a panel (hollow, so markers at the same point all show)."""
+COINCIDE_TOL = 0.01
+"""Two lines coincide when every y differs by at most this fraction of the panel's y span
+(of log10 y on a log axis): about two pixels of a 2.6-inch panel at 120 dpi."""
 
 
 def _number(v: Any) -> float | None:
@@ -109,6 +119,83 @@ def file_stem(key: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", key.replace("*", "all"))
 
 
+def line_style(index: int) -> dict[str, Any]:
+    """Matplotlib style of a panel's ``index``-th line: its own hollow marker and dash
+    (cycled), so lines drawn on top of each other stay visible."""
+    return {
+        "marker": MARKERS[index % len(MARKERS)],
+        "ls": LINE_STYLES[index % len(LINE_STYLES)],
+        "ms": 5,
+        "mfc": "none",
+    }
+
+
+def coinciding(
+    data: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    *,
+    log: bool = False,
+    tol: float = COINCIDE_TOL,
+) -> list[tuple[str, ...]]:
+    """The groups of lines of one panel that draw the same curve, in drawing order.
+
+    Two lines coincide when they have the same x values and every y differs by at most
+    ``tol`` times the y span of the whole panel (all lines; on a log axis, ``log``, the
+    span and the differences are of log10 y, and a value <= 0, which is not drawn, only
+    matches another such value). A line joins the first group whose first line it
+    coincides with.
+
+    Args:
+        data: label -> (x, y) of each line (:func:`lines`).
+
+    Returns:
+        The groups of two or more labels; [] when no two lines coincide.
+    """
+
+    def drawn(ys: Sequence[float]) -> np.ndarray:
+        y = np.asarray(ys, dtype=float)
+        if not log:
+            return y
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(y > 0, np.log10(np.where(y > 0, y, 1.0)), np.nan)
+
+    curves = {name: (np.asarray(xs, dtype=float), drawn(ys)) for name, (xs, ys) in data.items()}
+    finite = [v for _, y in curves.values() for v in y if np.isfinite(v)]
+    span = max(finite) - min(finite) if finite else 0.0
+
+    def same(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
+        (xa, ya), (xb, yb) = a, b
+        if xa.shape != xb.shape or not np.allclose(xa, xb, rtol=1e-12, atol=0.0):
+            return False
+        both_missing = np.isnan(ya) & np.isnan(yb)
+        close = np.abs(ya - yb) <= tol * span
+        return bool(np.all(both_missing | close))
+
+    groups: list[list[str]] = []
+    for name, curve in curves.items():
+        group = next((g for g in groups if same(curves[g[0]], curve)), None)
+        if group is None:
+            groups.append([name])
+        else:
+            group.append(name)
+    return [tuple(g) for g in groups if len(g) > 1]
+
+
+def short_labels(labels: Sequence[str]) -> dict[str, str]:
+    """Label -> its values alone (``controller=idv, transition=idv`` -> ``idv``; distinct
+    values joined by ``/``), or the label itself when two labels would read the same."""
+    short = {}
+    for label in labels:
+        values = [part.split("=", 1)[-1] for part in label.split(", ")]
+        short[label] = "/".join(dict.fromkeys(values))
+    return short if len(set(short.values())) == len(short) else {lb: lb for lb in labels}
+
+
+def coincidence_note(groups: Sequence[Sequence[str]], names: Mapping[str, str]) -> str:
+    """The panel note of :func:`coinciding`'s groups (one line each, lines named by
+    ``names``: label -> name), ``""`` when no lines coincide."""
+    return "\n".join(" = ".join(names[g] for g in group) + " (lines coincide)" for group in groups)
+
+
 def key_figure(
     key: str,
     keys: Sequence[str],
@@ -127,16 +214,20 @@ def key_figure(
         ax = fig.add_subplot(math.ceil(n / 2), 2, i + 1)
         ax.grid(True, alpha=0.3, which="both")
         data = lines(key, keys, rows, metric, partners)
-        for name, (xs, ys) in data.items():
-            ax.plot(xs, ys, marker="o", ms=4, label=name)
+        log_y = spans_decade([y for _, ys in data.values() for y in ys])
+        for j, (name, (xs, ys)) in enumerate(data.items()):
+            ax.plot(xs, ys, label=name, **line_style(j))
         ax.set_xlabel(key)
         ax.set_ylabel(label, fontsize=8)
         if spans_decade(xs_all) or geometric(xs_all):
             ax.set_xscale("log")
-        if spans_decade([y for _, ys in data.values() for y in ys]):
+        if log_y:
             ax.set_yscale("log")
         if not data:
             ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
+        note = coincidence_note(coinciding(data, log=log_y), short_labels(list(data)))
+        if note:
+            ax.set_title(note, fontsize=7, loc="left")
         if i == 0 and 1 < len(data) <= 12:
             ax.legend(fontsize=7)
     return save_figure(fig, path)
@@ -145,15 +236,15 @@ def key_figure(
 def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
     metrics = [m for m, _ in MAIN_METRICS]
     head = ["run", *keys, "status", *metrics, "failed_steps.count"]
-    out = ["| " + " | ".join(f"`{h}`" for h in head) + " |", "|" + "---|" * len(head)]
+    cells = []
     for r in rows:
-        cells = [str(r.get("run"))]
-        cells += [describe({k: r.get(k)}).split("=", 1)[1] for k in keys]
+        row = [str(r.get("run"))]
+        row += [describe({k: r.get(k)}).split("=", 1)[1] for k in keys]
         status = str(r.get("status"))
-        cells.append(status if status == "ok" else f"{status}: {r.get('error', '')}")
-        cells += [format_number(r.get(m)) for m in [*metrics, "failed_steps.count"]]
-        out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    return out
+        row.append(status if status == "ok" else f"{status}: {r.get('error', '')}")
+        row += [format_number(r.get(m)) for m in [*metrics, "failed_steps.count"]]
+        cells.append(row)
+    return table([f"`{h}`" for h in head], cells).splitlines()
 
 
 def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> list[Path]:
@@ -203,9 +294,9 @@ def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, A
             f"Log-log slope s of `{SLOPE_METRIC}` against `{key}` (jump ∝ `{key}`^s: "
             "s = 1 on a dt sweep for a continuous transition, 0 for an abrupt one):",
             "",
-            "| line | slope |",
-            "|---|---|",
-            *[f"| {name} | {format_number(s, '.3f')} |" for name, s in slopes.items()],
+            *table(
+                ["line", "slope"], [[name, format_number(s, ".3f")] for name, s in slopes.items()]
+            ).splitlines(),
         ]
     md = sweep_dir / "SWEEP.md"
     md.write_text("\n".join(text) + "\n", encoding="utf-8")

@@ -23,6 +23,11 @@ runs both kinds again); the table is written, ``SWEEP.md`` and the figures are n
 (:class:`~analyzer.errors.SweepInterrupted`, exit 128 + the signal). On a Dask cluster
 the futures not finished are cancelled instead
 (:func:`analyzer.sweep.engines.dask_outcomes`).
+
+On a process pool a second SIGINT (Ctrl-C twice) ends the sweep at once: the workers are
+killed, each run they had becomes an ``error`` row saying so (its ``run.mcap`` ends at its
+last whole chunk, without ``metrics.json``: ``analyzer recover`` makes it indexed), and the
+message says the stop was immediate (:func:`analyzer.workers.mark_killed`; exit 130).
 """
 
 from __future__ import annotations
@@ -45,7 +50,7 @@ from analyzer.sweep.engines import (
 )
 from analyzer.sweep.spec import SweepSpec, apply, describe, expand, guilty_key
 from analyzer.sweep.table import FINISHED, read_rows, write_table
-from analyzer.workers import batch_stop
+from analyzer.workers import batch_stop, mark_killed
 
 EXIT_OK, EXIT_ERRORS = 0, 1
 
@@ -188,7 +193,7 @@ def run_sweep(
     Raises:
         CaseError: a bad combination (nothing is run nor written).
     """
-    from analyzer.simulation.loop import stop_requests
+    from analyzer.simulation.signals import stop_requests
 
     sweep_dir = Path(out_root) / spec.name
     all_jobs = sweep_jobs(spec, sweep_dir, logs=logs, codegen=codegen)
@@ -230,6 +235,7 @@ def run_sweep(
         info = SweepInterrupted(
             *stopped, table=sweep_dir / "sweep.csv", rows=len(table()), engine=engine_name
         )
+        info = mark_killed(info, outcomes)
         return SweepResult(sweep_dir, table(), ran, kept, wall, info)
     if report:
         from analyzer.sweep.report import write_report

@@ -340,7 +340,7 @@ def consistent_bounds(lower: Any, upper: Any) -> tuple[Any, Any]:
     row is returned exactly as it is (numbers or CasADi expressions).
 
     The last resort the task Function applies to every inequality task's rows
-    (:func:`analyzer.simulation.setup.build_task_function`), so that no level QP can fail on
+    (:func:`analyzer.tasks.model.build_task_model`), so that no level QP can fail on
     its own bounds (:mod:`analyzer.controllers.hqp.cascade`, "Crossed bounds"). A task type
     whose bounds can cross states its own rule first (``joint_limit``); for it this changes
     nothing.

@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from analyzer.case_table import CaseTable
+from analyzer.model.spatial import rpy_matrix
 from analyzer.targets import ALWAYS, Span
 from analyzer.tasks.base import (
     FrameKinematics,
@@ -35,7 +36,7 @@ from analyzer.tasks.base import (
     with_manipulability_signal,
 )
 from analyzer.tasks.keys import ORIENTATION, RPY, SINGULAR, frame_key
-from analyzer.tasks.orientation import matrix_rpy, orientation_error, rpy_matrix
+from analyzer.tasks.orientation import matrix_rpy, orientation_error
 from analyzer.tasks.state_activation import parse_activation, parse_singular
 
 ORIENTATION_KEYS = (ORIENTATION, RPY)

@@ -4,7 +4,7 @@ Every task type declares its keys once as a tuple of :class:`TaskKey` (``Task.ke
 next to the :data:`COMMON_KEYS` of every task. The readers take names, defaults and
 number constraints from these declarations (:meth:`TaskKey.number`,
 :meth:`TaskKey.string`, :func:`check_task_keys`), and the task reference
-(``analyzer tasks``, the README table, :mod:`analyzer.tasks.reference`) is rendered from
+(``analyzer tasks``, the README table, :mod:`analyzer.tasks.key_table`) is rendered from
 them, so the documentation cannot drift from the parser.
 """
 

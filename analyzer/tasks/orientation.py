@@ -1,6 +1,8 @@
 """Rotation helpers on CasADi expressions: URDF roll-pitch-yaw and the orientation error.
 
-All functions accept ``casadi.SX`` (or numbers via ``casadi.DM``) and return SX/DM.
+All functions accept ``casadi.SX`` (or numbers via ``casadi.DM``) and return SX/DM; the
+roll-pitch-yaw matrix itself is :func:`analyzer.model.spatial.rpy_matrix` (one formula for
+numbers and symbols).
 Angles are in rad; rotation matrices map frame coordinates to world coordinates.
 """
 
@@ -9,22 +11,8 @@ from __future__ import annotations
 import casadi as ca
 
 
-def rpy_matrix(rpy: ca.SX) -> ca.SX:
-    """Rotation of URDF roll-pitch-yaw ``(r, p, y)``: fixed axes X, then Y, then Z.
-
-    ``R = Rz(y) Ry(p) Rx(r)``, as URDF ``origin rpy`` and Pinocchio's ``rpyToMatrix``.
-    """
-    r, p, y = rpy[0], rpy[1], rpy[2]
-    cr, sr, cp, sp, cy, sy = ca.cos(r), ca.sin(r), ca.cos(p), ca.sin(p), ca.cos(y), ca.sin(y)
-    return ca.vertcat(
-        ca.horzcat(cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
-        ca.horzcat(sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
-        ca.horzcat(-sp, cp * sr, cp * cr),
-    )
-
-
 def matrix_rpy(R: ca.SX) -> ca.SX:
-    """Roll-pitch-yaw of a rotation matrix, the inverse of :func:`rpy_matrix`.
+    """Roll-pitch-yaw of a rotation matrix, the inverse of ``rpy_matrix`` (model.spatial).
 
     Decision (gimbal lock): the yaw is ``atan2(R21, R11)``; roll and pitch are read from
     ``Rz(y)ᵀ R = Ry(p) Rx(r)``, which stays exact at pitch = ±π/2 (where the textbook

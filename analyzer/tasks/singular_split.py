@@ -1,11 +1,12 @@
 """Split of a task into non-singular and singular directions (Kim 2019 Sec. IV-B).
 
 Pure numeric functions (numpy/scipy), called by the runner on a task's evaluated rows at
-every step. With the column-pivoted QR decomposition ``A P = Q R`` (Householder; Kim
-2019 eq. (20) writes it ``J = Q R Zᵀ`` with a unimodular Z: the permutation here),
-``Q = [Q_ns  Q_s]`` with ``Q_ns`` the first r columns (the directions of the r largest
-pivots) and ``Q_s`` the rest; by default ``r = m - 1``: the one direction of the
-smallest pivot is the singular one.
+every step (:func:`split_task`), and the names of the sub-tasks in the stacks
+(:func:`sub_tasks`, :func:`expand_stack`). With the column-pivoted QR decomposition
+``A P = Q R`` (Householder; Kim 2019 eq. (20) writes it ``J = Q R Zᵀ`` with a unimodular
+Z: the permutation here), ``Q = [Q_ns  Q_s]`` with ``Q_ns`` the first r columns (the
+directions of the r largest pivots) and ``Q_s`` the rest; by default ``r = m - 1``: the
+one direction of the smallest pivot is the singular one.
 
     A_ns = Q_nsᵀ A,   A_s = Q_sᵀ A                                         # eq. (21)
     [lo_ns, up_ns] = Q_nsᵀ [lower, upper],   [lo_s, up_s] = Q_sᵀ [...]     # eq. (22)
@@ -30,9 +31,14 @@ as long as that component and the pivot order do not change; a change of pivot o
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from analyzer.controllers.base import TaskRows
+from analyzer.stack import Stack
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(A, lower, upper) of one sub-task."""
@@ -156,3 +162,62 @@ def manipulability(A: np.ndarray) -> float:
     if not np.isfinite(A).all():
         return math.nan
     return float(np.sqrt(max(np.linalg.det(A @ A.T), 0.0)))
+
+
+def sub_tasks(name: str) -> tuple[str, str]:
+    """The sub-tasks of a task ``name`` split by its singular directions: ``name.ns`` (the
+    non-singular directions) and ``name.s`` (the singular one)."""
+    return f"{name}.ns", f"{name}.s"
+
+
+def expand_stack(stack: Stack, split: Mapping[str, Any]) -> Stack:
+    """Replace each split task ``n`` by its sub-tasks ``n.ns`` and ``n.s`` in the same level."""
+    if not split:
+        return stack
+    return tuple(
+        tuple(x for n in level for x in (sub_tasks(n) if n in split else (n,))) for level in stack
+    )
+
+
+@dataclass(frozen=True)
+class SplitTask:
+    """A task split by its singular directions at one step (Kim 2019 Sec. IV-B).
+
+    Attributes:
+        ns, s: the rows of the sub-tasks ``n.ns`` (non-singular directions) and ``n.s``
+            (the singular one), from the task's scaled rows.
+        manipulability: ``sqrt(det(A Aᵀ))`` of the task's rows as the controller sees
+            them (scaled by sqrt(weight)).
+        activation: the activation of ``n.s`` from the manipulability.
+    """
+
+    ns: TaskRows
+    s: TaskRows
+    manipulability: float
+    activation: float
+
+
+def split_task(rows: TaskRows, spec: Any) -> SplitTask:
+    """The split of a task's (scaled) rows into its sub-tasks (Kim 2019 eq. (20)-(22),
+    :func:`split_singular`) and the activation of the singular one (Kim 2019 Fig. 5(b),
+    between ``spec.w_min`` and ``spec.w_max``, the task's singular-split settings)."""
+    from analyzer.activation import manipulability_activation
+
+    m, n = rows.A.shape
+    if not np.isfinite(rows.A).all():  # no QR: NaN sub-tasks, the step fails naming the task
+        nan = [
+            (np.full((k, n), np.nan), np.full(k, np.nan), np.full(k, np.nan))
+            for k in split_sizes(m)
+        ]
+        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = nan
+        w = math.nan
+    else:
+        (a_ns, l_ns, u_ns), (a_s, l_s, u_s) = split_singular(rows.A, rows.lower, rows.upper)
+        w = manipulability(rows.A)
+    ns, s = sub_tasks(rows.name)
+    return SplitTask(
+        TaskRows(ns, a_ns, l_ns, u_ns, rows.equality),
+        TaskRows(s, a_s, l_s, u_s, rows.equality),
+        w,
+        float(manipulability_activation(w, spec.w_min, spec.w_max)),
+    )

@@ -64,6 +64,10 @@ has its own conic instance (qpOASES hot-starts per instance), so the per-step wo
 copying numbers in and reading each conic's statistics out (memory slot of the buffer). An
 MX Function stops at a qpOASES QP that fails; the QPs after it report "not evaluated".
 Both paths build nothing per step; plans are cached by the caller per stack shape.
+
+Size: one engine: the level QP of every kind (equality/inequality rows, eliminated
+slacks, proximal term, damping) and the cascade that chains them, symbolic and numeric
+alike; the QP form and its chaining are read together.
 """
 
 from __future__ import annotations
@@ -217,7 +221,7 @@ def slack(Au: Any, lower: Any, upper: Any) -> Any:
 
 
 @dataclass(frozen=True)
-class Run:
+class CascadeRun:
     """What :meth:`CascadeEngine.run` returns (numbers or symbols).
 
     Attributes:
@@ -274,7 +278,7 @@ class CascadeEngine:
         D: Any,
         e: Any,
         solve: SolveQP,
-    ) -> Run:
+    ) -> CascadeRun:
         """Solve every node in order with ``solve(node, qp)`` and collect the results.
 
         Args:
@@ -343,7 +347,7 @@ class CascadeEngine:
         output = self.plan.cascade(self.plan.output)
         u = solutions[output.name]
         out_slack = [slack(ca.mtimes(r.A, u), r.lower, r.upper) for r in map(rows, output.levels)]
-        return Run(solutions, tuple(commands), tuple(slacks), ca.vertcat(*out_slack))
+        return CascadeRun(solutions, tuple(commands), tuple(slacks), ca.vertcat(*out_slack))
 
     def _free_solution(self, D: Any, e: Any) -> Any:
         """Solution of an empty cascade: the minimiser of the damping alone."""

@@ -1,4 +1,9 @@
-"""Hierarchical-QP controller with the continuous task transitions of Kim 2019."""
+"""Hierarchical-QP controller with the continuous task transitions of Kim 2019.
+
+Size: the controller's options (validated, each with its error), its plan lookup and its
+three paths (fused, compiled step, reference) behind one ``step``; the mathematics is in
+:mod:`.cascade` and :mod:`.transitions`.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +14,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from analyzer.controllers.base import PlanQuery, StepInput, StepResult
-from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, QPNode, Settings
+from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, Settings
+from analyzer.controllers.hqp.failures import qp_failure, unsupported_result
 from analyzer.controllers.hqp.plan import Plan
-from analyzer.controllers.hqp.solvers import SOLVERS, QPStatus, solver_spec
+from analyzer.controllers.hqp.solvers import SOLVERS, solver_spec
 from analyzer.controllers.hqp.transitions import (
     BETA,
     PAPER,
@@ -19,9 +25,9 @@ from analyzer.controllers.hqp.transitions import (
     activation_weight,
     build_plan,
     check_swap,
-    schedule_construction,
+    event_construction,
 )
-from analyzer.stack import Stack, stack_tasks
+from analyzer.stack import Stack, restrict, stack_tasks
 
 MODES = frozenset({"step", "fused", "reference"})
 OPTIONS = frozenset(
@@ -38,16 +44,6 @@ OPTIONS = frozenset(
     }
 )
 EQUALITY_SLACKS = frozenset({"keep", "eliminate"})
-
-
-def qp_failure(solver: str, node: QPNode, status: QPStatus) -> str:
-    """The step status of a failed QP: ``"<plugin>: <status> at level k (cascade 'name')"``."""
-    return f"{solver}: {status.status} at level {node.level} (cascade {node.cascade!r})"
-
-
-def unsupported_result(nq: int, error: UnsupportedTransitionError) -> StepResult:
-    """The failed step of a stack change that has no construction (no QP solved)."""
-    return StepResult(np.full(nq, np.nan), False, f"hqp: unsupported: {error}", 0)
 
 
 def _unit(x: float) -> float:
@@ -80,16 +76,11 @@ def fold_state_event(inp: StepInput | PlanQuery) -> StepInput | PlanQuery:
     if not moving <= set(inp.activation) or not (old <= new or new <= old):
         return inp
     holding, other = (inp.old, inp.new) if new <= old else (inp.new, inp.old)
-    if _restrict(holding, old & new) != other:
+    if restrict(holding, old & new) != other:
         return inp  # the kept tasks move too
     weight = (1.0 - inp.beta) if new <= old else inp.beta
     activation = {**inp.activation, **{t: inp.activation[t] * weight for t in moving}}
     return replace(inp, old=holding, new=holding, beta=1.0, activation=activation)
-
-
-def _restrict(stack: Stack, present: set[str]) -> Stack:
-    levels = (tuple(t for t in level if t in present) for level in stack)
-    return tuple(level for level in levels if level)
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
@@ -128,11 +119,13 @@ class HQPController:
             e.g. ``{"max_iter": 50}`` for qrqp or ``{"osqp": {"max_iter": 100}}``.
         mode: ``"step"`` (default), ``"fused"`` or ``"reference"``; same mathematics.
             ``fused``: one MX Function per plan of the step's numbers, called through its
-            buffer, every QP's status read each step. ``step``: :meth:`step` works as
-            ``fused``; a case run (:mod:`analyzer.simulation`) instead evaluates the task
-            model and the plan as ONE Function per plan (:class:`analyzer.simulation.step.
-            StepRunner`, statuses read only when a QP fails). ``reference``: each level
-            QP called from Python, the readable path the others are tested against.
+            buffer, every QP's status read each step. ``step``: once bound to the case's
+            task model (:meth:`bind`, by :func:`analyzer.simulation.prepare`), a step input
+            that carries the task parameters is solved by the task model and the plan as
+            ONE Function per plan (:class:`~.compiled_step.CompiledStep`, statuses read
+            only when a QP fails); an input with rows (or an unbound controller) runs as
+            ``fused``. ``reference``: each level QP called from Python, the readable path
+            the others are tested against.
         fused: bool alias of ``mode`` (``fused = false`` is ``mode = "reference"``).
         task_weights: {task: weight > 0}, weight of a task's slack inside its level.
         equality_slacks: ``"keep"`` (slack variables for every row) or ``"eliminate"``
@@ -201,6 +194,8 @@ class HQPController:
             spec.eliminate_equality_slacks if slacks is None else slacks == "eliminate"
         )
         self.swap = check_swap(options.get("swap", PAPER))
+        self._options = dict(options)
+        self._compiled_step: Any = None  # the run's step, once bound (mode "step")
         self._plans: dict[tuple, CompiledPlan | UnsupportedTransitionError] = {}
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
         self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
@@ -230,7 +225,7 @@ class HQPController:
         if transition != "hqp" or old == new:
             return None
         try:
-            schedule_construction(old, new, swap)
+            event_construction(old, new, swap)
         except UnsupportedTransitionError as exc:
             return f"hqp transition {old} -> {new}: {exc}"
         return None
@@ -241,18 +236,21 @@ class HQPController:
         self, inp: StepInput | PlanQuery
     ) -> tuple[Stack, Stack, bool, frozenset, frozenset]:
         """Stacks of present tasks, whether an event is built, partial and full state tasks."""
-        present = {t for t in stack_tasks(inp.old) + stack_tasks(inp.new) if self._h(inp, t) > 0}
-        old, new = _restrict(inp.old, present), _restrict(inp.new, present)
+        present = {
+            t for t in stack_tasks(inp.old) + stack_tasks(inp.new) if self._activation(inp, t) > 0
+        }
+        old, new = restrict(inp.old, present), restrict(inp.new, present)
         in_transition = self.transition == "hqp" and inp.beta < 1.0 and old != new
         if self.transition == "abrupt":
             return new, new, False, frozenset(), frozenset()
         both = set(stack_tasks(new)) & (set(stack_tasks(old)) if in_transition else present)
         state = {t for t in inp.activation if t in both}
-        partial = frozenset(t for t in state if self._h(inp, t) < 1.0)
+        partial = frozenset(t for t in state if self._activation(inp, t) < 1.0)
         return old, new, in_transition, partial, frozenset(state - partial)
 
     @staticmethod
-    def _h(inp: StepInput | PlanQuery, task: str) -> float:
+    def _activation(inp: StepInput | PlanQuery, task: str) -> float:
+        """Task ``task``'s state-driven activation h, clipped to [0, 1] (1 when it has none)."""
         return _unit(inp.activation_of(task))
 
     def _compiled(self, inp: StepInput | PlanQuery) -> CompiledPlan | UnsupportedTransitionError:
@@ -331,9 +329,46 @@ class HQPController:
 
     @property
     def plans_built(self) -> int:
-        """Plans (compiled cascades, or the error of an unsupported one) built so far, the
-        cold copies of :meth:`retry_cold` included."""
-        return self._built
+        """Plans built so far: compiled cascades (or the error of an unsupported one) of the
+        fused and reference paths, and step Functions of the compiled step (one per plan
+        met there), the cold copies of :meth:`retry_cold` included."""
+        step = self._compiled_step
+        return self._built + (0 if step is None else step.plans_built)
+
+    @property
+    def needs_rows(self) -> bool:
+        """False once bound in mode ``"step"``: a run hands :meth:`step` the task
+        parameters (``StepInput.parameters``), not the rows."""
+        return self._compiled_step is None
+
+    def bind(self, task_model: Any) -> None:
+        """Compile this controller's run step on the case's task model (mode ``"step"``;
+        nothing in the other modes): a :class:`~.compiled_step.CompiledStep` whose plans
+        are those of a private fused copy of this controller with the solver option
+        ``error_on_fail = true`` (a failed QP stops the evaluation; its status is read
+        then only). Binding again replaces the step.
+
+        Raises:
+            ValueError: the task model's level or joints are not the controller's.
+        """
+        if self.mode != "step":
+            return
+        if (task_model.level, task_model.nq) != (self.level, self.nq):
+            raise ValueError(
+                f"bind: expected a task model at the {self.level} level with {self.nq} "
+                f"joints, got {task_model.level} with {task_model.nq}"
+            )
+        from analyzer.controllers.hqp.compiled_step import CompiledStep
+
+        options = {k: v for k, v in self._options.items() if k not in ("mode", "fused")}
+        strict = {**self.solver_options, "error_on_fail": True}
+        plans = HQPController(
+            nq=self.nq,
+            level=self.level,
+            transition=self.transition,
+            **{**options, "mode": "fused", "solver_options": strict},
+        )
+        self._compiled_step = CompiledStep(plans, task_model)
 
     def plan(
         self, inp: StepInput | PlanQuery
@@ -345,7 +380,8 @@ class HQPController:
         :class:`~analyzer.controllers.base.PlanQuery` (shapes, no numbers) does as well.
 
         Returns the UnsupportedTransitionError (and no weights) when no construction exists.
-        Used by :meth:`step` and by :mod:`analyzer.simulation.step` to build the one-Function step.
+        Used by :meth:`step`, the compiled step (:mod:`.compiled_step`) and the open-loop
+        walks (:mod:`analyzer.simulation.open_loop`).
         """
         if self.transition == "hqp":
             inp = fold_state_event(inp)
@@ -353,7 +389,7 @@ class HQPController:
         if isinstance(compiled, UnsupportedTransitionError):
             return compiled, []
         values = {BETA: _unit(inp.beta)}
-        values.update({activation_weight(t): self._h(inp, t) for t in inp.activation})
+        values.update({activation_weight(t): self._activation(inp, t) for t in inp.activation})
         return compiled, [values[w] for w in compiled.plan.weights]
 
     def retry_cold(self, compiled: CompiledPlan) -> CompiledPlan | None:
@@ -381,7 +417,19 @@ class HQPController:
 
     def step(self, inp: StepInput) -> StepResult:
         """Solve one step's cascades (see the class docstring); a failed step is solved
-        once more from a cold start (:meth:`retry_cold`, counted in ``retries``)."""
+        once more from a cold start (:meth:`retry_cold`, counted in ``retries``).
+
+        An input with task parameters (``inp.parameters``) runs the compiled step of
+        :meth:`bind` (rows evaluated inside its Function); any other the fused or
+        reference path on ``inp.tasks``' rows.
+
+        Raises:
+            ValueError: task parameters given to a controller that is not bound.
+        """
+        if inp.parameters is not None:
+            if self._compiled_step is None:
+                raise ValueError("step input with task parameters: the controller is not bound")
+            return self._compiled_step.solve(inp)
         compiled, weights = self.plan(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             return unsupported_result(self.nq, compiled)
@@ -492,4 +540,4 @@ class HQPController:
         }
 
 
-__all__ = ["SOLVERS", "HQPController", "qp_failure", "unsupported_result"]
+__all__ = ["SOLVERS", "HQPController"]

@@ -1,7 +1,7 @@
 """Registry of the CasADi conic plugins used for the level QPs, their options and statuses.
 
-Measured on this machine (see /work/shared/notes/casadi-3.8-measurements.md and
-tests/test_hqp_solvers.py), which the registry's options encode:
+Measured with CasADi 3.8.2 (the facts below; ``tests/test_hqp_solvers.py`` checks the
+ones the registry's options rely on), which the registry's options encode:
 
 * A pure level ``min ‖w‖²`` has no curvature in u. qpOASES, qrqp and DAQP fail on it
   ("unboundedness", "Failed to calculate search direction", exit flag 0) as soon as u keeps

@@ -146,6 +146,10 @@ inserted on top of the event's construction (built without them), also at h = 1,
 their activation stays continuous; a partial task that the event moves is unsupported.
 State-driven tasks that the event inserts, removes or moves while fully active enter the
 event's construction as ordinary tasks (present iff h > 0).
+
+Size: one construction (Kim 2019 Sec. III: roles, the last-level rule, the layout of C,
+eq. (13)-(17), partial state-driven tasks, the endpoint check) whose steps refer to each
+other; split up, a reader would follow one derivation across files.
 """
 
 from __future__ import annotations
@@ -163,7 +167,7 @@ from analyzer.controllers.hqp.plan import (
     complement,
     weight,
 )
-from analyzer.stack import Stack, level_of, stack_tasks
+from analyzer.stack import Stack, level_of, restrict, stack_tasks
 
 BETA = "beta"
 OLD = "old"
@@ -185,13 +189,6 @@ class UnsupportedTransitionError(ValueError):
 def activation_weight(task: str) -> str:
     """Name of the weight parameter carrying the state-driven activation of ``task``."""
     return f"h:{task}"
-
-
-def _restrict(stack: Stack, keep: Iterable[str]) -> Stack:
-    """``stack`` with only the tasks in ``keep`` (empty levels dropped)."""
-    keep = set(keep)
-    levels = (tuple(t for t in level if t in keep) for level in stack)
-    return tuple(level for level in levels if level)
 
 
 def _sign(x: int) -> int:
@@ -320,10 +317,6 @@ def _merged_layout(
     return levels
 
 
-def _level_index(levels: list[list[str]]) -> dict[str, int]:
-    return {t: i for i, level in enumerate(levels) for t in level}
-
-
 def last_level_rule(
     old: Stack,
     new: Stack,
@@ -341,7 +334,7 @@ def last_level_rule(
     level at that endpoint (the construction before issue 15, see the module docstring);
     ``"paper"`` leaves them full, as eq. (17) does.
     """
-    where = _level_index(levels)
+    where = level_of(levels)
     last = len(levels) - 1
 
     def endpoint(stack: Stack, full: frozenset[str], pin_as: Mapping[str, str]) -> bool:
@@ -393,7 +386,7 @@ def plain_cascade(name: str, stack: Stack) -> CascadeSpec:
 
 
 @dataclass(frozen=True)
-class Schedule:
+class EventConstruction:
     """The construction of one schedule event, before state-driven insertions.
 
     Attributes:
@@ -425,7 +418,7 @@ def check_swap(swap: str) -> str:
     return swap
 
 
-def schedule_construction(old: Stack, new: Stack, swap: str = PAPER) -> Schedule:
+def event_construction(old: Stack, new: Stack, swap: str = PAPER) -> EventConstruction:
     """Roles, layout and cascades of the event ``old -> new`` (see module docstring).
 
     Args:
@@ -453,14 +446,14 @@ def schedule_construction(old: Stack, new: Stack, swap: str = PAPER) -> Schedule
         for side, stack in ((OLD, old), (NEW, new))
         if side in refs
     ]
-    schedule = Schedule(
+    construction = EventConstruction(
         old, new, roles, layout_roles, tuple(map(tuple, layout)), (*cascades, final), swap
     )
     for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
         reason = endpoint_violation(final, stack, {BETA: beta}, ref)
         if reason:
             raise UnsupportedTransitionError(f"at beta = {beta:g}: {reason}")
-    return schedule
+    return construction
 
 
 # --------------------------------------------------------------------------- endpoint check
@@ -592,15 +585,15 @@ def _with_state_tasks(
 
 
 def _layouts(
-    schedule: Schedule, old: Stack, new: Stack, present: frozenset[str]
+    construction: EventConstruction, old: Stack, new: Stack, present: frozenset[str]
 ) -> dict[str, list[list[str]]]:
     """Level layouts of the old reference, new reference and C with ``present`` tasks."""
-    roles = {**schedule.layout_roles, **{t: KEEP for t in present}}
-    old_q, new_q = _restrict(old, set(schedule.roles) | present), _restrict(new, roles)
-    layout = final_layout(old_q, new_q, roles, schedule.swap)
-    base = set(schedule.roles)
+    roles = {**construction.layout_roles, **{t: KEEP for t in present}}
+    old_q, new_q = restrict(old, set(construction.roles) | present), restrict(new, roles)
+    layout = final_layout(old_q, new_q, roles, construction.swap)
+    base = set(construction.roles)
     if [[t for t in level if t in base] for level in layout if set(level) & base] != [
-        list(level) for level in schedule.layout
+        list(level) for level in construction.layout
     ]:
         raise UnsupportedTransitionError("state-driven tasks reorder the event's levels")
     return {OLD: [list(v) for v in old_q], NEW: [list(v) for v in new_q], FINAL: layout}
@@ -644,51 +637,51 @@ def build_plan(
     for t in sorted(outer):
         if in_transition and not _in_place(t, old, new):
             raise UnsupportedTransitionError(f"state-driven task {t!r} moves in the event")
-    base_old = _restrict(old, set(stack_tasks(old)) - outer)
-    base_new = _restrict(new, set(stack_tasks(new)) - outer)
+    base_old = restrict(old, set(stack_tasks(old)) - outer)
+    base_new = restrict(new, set(stack_tasks(new)) - outer)
     if in_transition and base_old != base_new:
-        schedule = schedule_construction(base_old, base_new, swap)
+        construction = event_construction(base_old, base_new, swap)
     else:
         roles = {t: KEEP for t in stack_tasks(base_new)}
         layout = tuple(base_new)
         cascades = (plain_cascade(FINAL, base_new),)
-        schedule = Schedule(base_new, base_new, roles, roles, layout, cascades, swap)
+        construction = EventConstruction(base_new, base_new, roles, roles, layout, cascades, swap)
         old = new
     cascades: list[CascadeSpec] = []
     for size in range(len(partial) + 1):
         for subset in map(frozenset, combinations(sorted(partial), size)):
             present = subset | state_full
-            layouts = _layouts(schedule, old, new, present)
-            names = {c.name: _subset_name(c.name, subset) for c in schedule.cascades}
+            layouts = _layouts(construction, old, new, present)
+            names = {c.name: _subset_name(c.name, subset) for c in construction.cascades}
             cascades.extend(
                 _with_state_tasks(c, layouts[c.name], subset, state_full, names)
-                for c in schedule.cascades
+                for c in construction.cascades
             )
     output = _subset_name(FINAL, partial)
-    weights = ((BETA,) if len(schedule.cascades) > 1 else ()) + tuple(
+    weights = ((BETA,) if len(construction.cascades) > 1 else ()) + tuple(
         activation_weight(t) for t in sorted(partial)
     )
     plan = Plan(tuple(cascades), output, weights)
-    _check_full_activation(plan, schedule, old, new, outer)
+    _check_full_activation(plan, construction, old, new, outer)
     return plan
 
 
 def _check_full_activation(
-    plan: Plan, schedule: Schedule, old: Stack, new: Stack, outer: frozenset[str]
+    plan: Plan, construction: EventConstruction, old: Stack, new: Stack, outer: frozenset[str]
 ) -> None:
     """E1/E2 at β ∈ {0, 1} with every state-driven task fully active (h = 1).
 
     Raises:
         UnsupportedTransitionError: an endpoint would not be reproduced.
     """
-    if len(schedule.cascades) == 1:
+    if len(construction.cascades) == 1:
         return
     final = plan.cascade(plan.output)
     ones = {w: 1.0 for w in plan.weights}
-    present = set(schedule.roles) | outer
+    present = set(construction.roles) | outer
     exact = {OLD: plan.output.replace(FINAL, OLD, 1), NEW: plan.output.replace(FINAL, NEW, 1)}
     for beta, stack, ref in ((0.0, old, OLD), (1.0, new, NEW)):
-        stack = _restrict(stack, present)
+        stack = restrict(stack, present)
         reason = endpoint_violation(final, stack, {**ones, BETA: beta}, exact[ref])
         if reason:
             raise UnsupportedTransitionError(f"at beta = {beta:g} with activations 1: {reason}")
@@ -702,15 +695,15 @@ __all__ = [
     "OLD",
     "PAPER",
     "SWAPS",
-    "Schedule",
+    "EventConstruction",
     "UnsupportedTransitionError",
     "activation_weight",
     "build_plan",
     "check_swap",
     "endpoint_violation",
+    "event_construction",
     "final_layout",
     "last_level_rule",
     "plain_cascade",
-    "schedule_construction",
     "schedule_roles",
 ]

@@ -6,8 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+from test_markdown import assert_rows_fit
+
 from analyzer.tasks import TASK_TYPES
-from analyzer.tasks.reference import (
+from analyzer.tasks.key_table import (
     COMMON,
     README_END,
     README_START,
@@ -49,8 +51,8 @@ def test_cli_prints_the_reference_and_the_readme_table():
 
 
 def test_every_declared_key_has_a_row_with_its_default_unit_and_levels():
-    rows = [r for r in readme_table().splitlines()[2:]]
-    cells = [[c.strip() for c in r.strip("|").split(" | ")] for r in rows]
+    (table,) = assert_rows_fit(readme_table())  # read as GFM renders it
+    cells = table["texts"][1:]
     groups = reference_groups()
     assert [g for g, _ in groups] == [COMMON, *TASK_TYPES]
     keys = [k for _, ks in groups for k in ks]

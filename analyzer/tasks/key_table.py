@@ -8,7 +8,8 @@ the key declarations of :mod:`analyzer.tasks.keys` that the table readers use.
 
 from __future__ import annotations
 
-from analyzer.report.tables import markdown_table, text_table
+from analyzer.report.markdown import table
+from analyzer.report.tables import text_table
 from analyzer.tasks import TASK_TYPES
 from analyzer.tasks.keys import COMMON_KEYS, LEVELS, TaskKey
 
@@ -54,7 +55,7 @@ def render_markdown() -> str:
         for label, keys in reference_groups()
         for i, key in enumerate(keys)
     ]
-    return markdown_table(HEADER, rows)
+    return table(HEADER, rows)
 
 
 def render_text() -> str:
