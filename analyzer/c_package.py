@@ -329,7 +329,8 @@ def export_model_package(
     """Export a robot model's kinematics and dynamics as a C package.
 
     Functions as in :func:`model_functions`, written by :func:`export_c_package`. The
-    example command line (``make run``) uses q = 0 clipped into the joint limits.
+    example command line (``make run``) uses q = 0 clipped into the joint limits (and the
+    identity base pose of a floating model).
 
     Args:
         model: an ``analyzer.model.RobotModel``.
@@ -346,12 +347,24 @@ def export_model_package(
     """
     frames = leaf_frames(model) if frames is None else tuple(frames)
     functions = model_functions(model, frames)
-    q0 = np.clip(np.zeros(model.nq), model.lower, model.upper)
+    joints = np.clip(np.zeros(len(model.joint_names)), model.lower, model.upper)
+    floating = bool(getattr(model, "floating", False))
+    nv = int(getattr(model, "nv", model.nq))
+    # a floating base: the identity pose (x y z, quaternion qx qy qz qw) before the joints
+    base = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] if floating else []
+    q0 = np.concatenate([base, joints])
+    layout = (
+        f"q = (x, y, z, qx, qy, qz, qw of the floating base, {', '.join(model.joint_names)}), "
+        f"nq = {model.nq}; dq = (base linear and angular velocity in the base frame, joint "
+        f"rates), nv = {nv}"
+        if floating
+        else f"q = ({', '.join(model.joint_names)}) in rad or m, nq = {model.nq}"
+    )
     description = (
         f"Kinematics and dynamics of the robot {model.name!r} (URDF {Path(model.path).name}), "
-        f"nq = {model.nq}, q = ({', '.join(model.joint_names)}) in rad or m. "
+        f"{layout}. "
         f"Frames: {', '.join(frames) or 'none'}. Poses are 4x4 homogeneous transforms in the "
-        "world frame; Jacobians are 6 x nq, rows [linear; angular], LOCAL_WORLD_ALIGNED "
+        f"world frame; Jacobians are 6 x {nv}, rows [linear; angular], LOCAL_WORLD_ALIGNED "
         "(frame origin velocity and angular velocity, world axes); jdqd is J̇(q, dq) dq; "
         "bias_forces = C(q, dq) dq + g(q) (RNEA with zero acceleration); gravity −9.81 m/s² "
         "along world z."

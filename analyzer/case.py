@@ -11,7 +11,9 @@ key                    required   meaning
 =====================  =========  ===========================================================
 name                   yes        run name, also the output folder name
 description            no         one line shown by ``analyzer list``
-robot                  yes        URDF path, relative to the case file, then the repo root
+robot                  yes        URDF path (relative to the case file, then the repo root),
+                                  a name in ``robots/``, or ``example-robot-data:<name>``
+                                  (analyzer.model.paths)
 level                  yes        ``velocity`` | ``acceleration`` | ``torque``
 controller             yes        a key of :data:`analyzer.controllers.CONTROLLERS`
 transition             no         ``abrupt`` (default) | ``linear`` | ``idv`` | ``hqp`` | ...
@@ -411,7 +413,8 @@ def _resolve_robot(robot: str, file: Path | None) -> Path:
             file,
             "robot",
             "an existing URDF file (relative to the case file, then the repo root, then the "
-            "working directory) or the name of a robot in robots/",
+            "working directory), the name of a robot in robots/, or "
+            "'example-robot-data:<solo12|go2|g1|talos or a path in its robots folder>'",
             robot,
         ) from None
 

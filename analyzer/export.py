@@ -19,7 +19,7 @@ import numpy as np
 from analyzer.c_package import c_comment, c_tag, export_model_package, write_package
 from analyzer.codegen import check_functions, check_identifier, check_prefix
 from analyzer.errors import SolverError
-from analyzer.model.paths import known_robots, resolve_robot
+from analyzer.model.paths import EXAMPLE_ROBOT_DATA, known_robots, resolve_robot
 
 
 def codegen_main(argv: list[str]) -> int:
@@ -66,8 +66,16 @@ def codegen_main(argv: list[str]) -> int:
     parser.add_argument(
         "--steps", type=int, default=None, help="case: control steps exported (default: all)"
     )
+    parser.add_argument(
+        "--floating",
+        action="store_true",
+        help="robot: a floating base (free flyer: q = base pose with quaternion xyzw, then the "
+        "joints; dq = base twist in the base frame, then the joint rates)",
+    )
     args = parser.parse_args(argv)
     case_file = case_argument(args.robot)
+    if case_file is not None and args.floating:
+        parser.error("--floating is for a robot; a case says its base in its 'base' key")
     if case_file is not None:
         from analyzer.case import load_case
         from analyzer.simulation.setup import prepare
@@ -77,7 +85,7 @@ def codegen_main(argv: list[str]) -> int:
             setup, args.out, solver=args.solver, steps=args.steps, package=args.package
         )
     else:
-        model = RobotModel.from_urdf(resolve_robot(args.robot))
+        model = RobotModel.from_urdf(resolve_robot(args.robot), floating=args.floating)
         out = export_model_package(model, args.out, args.frames, package=args.package)
     print(out)
     return 0
@@ -269,7 +277,7 @@ def case_argument(argument: str) -> Path | None:
     path = Path(argument).expanduser()
     if path.suffix == ".toml":
         return path
-    if path.is_file() or argument in known_robots():
+    if path.is_file() or argument in known_robots() or argument.startswith(EXAMPLE_ROBOT_DATA):
         return None
     try:
         return resolve_case_path(argument)

@@ -402,10 +402,13 @@ def urdf_leaves(path: Path) -> set[str]:
 
 
 def pinocchio_reference(
-    path: Path, frames: set[str], q: np.ndarray, dq: np.ndarray
+    path: Path, frames: set[str], q: np.ndarray, dq: np.ndarray, *, floating: bool = False
 ) -> dict[str, np.ndarray]:
     """Every exported function's value from Pinocchio, by C function name."""
-    model = pin.buildModelFromUrdf(str(path))
+    if floating:
+        model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    else:
+        model = pin.buildModelFromUrdf(str(path))
     data = model.createData()
     zero = np.zeros(model.nv)
     pin.forwardKinematics(model, data, q, dq, zero)
@@ -448,6 +451,28 @@ def test_model_package_matches_pinocchio(robot: str, tmp_path: Path) -> None:
             np.testing.assert_allclose(got[name], want, rtol=0, atol=1e-9, err_msg=name)
 
 
+def test_floating_model_package_matches_pinocchio(tmp_path: Path) -> None:
+    """`analyzer codegen example-robot-data:solo12 --floating` + make + ./example == Pinocchio's
+    free flyer (1e-9), at a random base pose (unit quaternion) and joint state."""
+    robot = "example-robot-data:solo12"
+    path = resolve_robot(robot)
+    feet = ["FL_FOOT", "HR_FOOT"]
+    out = tmp_path / "solo12"
+    assert export.codegen_main([robot, "--floating", "--out", str(out), "--frames", *feet]) == 0
+    make(out)
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    rng = np.random.default_rng(5)
+    q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+    dq = rng.uniform(-1.0, 1.0, model.nv)
+    got = {function: value for (function, _), value in run_example(out, *q, "--", *dq).items()}
+    ref = pinocchio_reference(path, set(feet), q, dq, floating=True)
+    assert sorted(got) == sorted(ref)
+    for name, want in ref.items():
+        np.testing.assert_allclose(got[name], want, rtol=0, atol=1e-9, err_msg=name)
+    with pytest.raises(SystemExit):
+        export.codegen_main(["joint_limit_hqp", "--floating", "--out", str(tmp_path / "x")])
+
+
 def test_model_package_frames_option(tmp_path: Path) -> None:
     path = urdf_or_skip("planar3")
     assert export.codegen_main([str(path), "--out", str(tmp_path), "--frames", "link1"]) == 0
@@ -479,6 +504,70 @@ def test_model_functions_compile_to_the_same_numbers(tmp_path: Path) -> None:
         q, dq = rng.uniform(-2, 2, model.nq), rng.uniform(-2, 2, model.nq)
         for f in functions:
             args = [q, dq][: f.n_in()]
+            np.testing.assert_allclose(
+                np.array(compiled[f.name()](*args)), np.array(f(*args)), rtol=0, atol=1e-12
+            )
+
+
+def example_robot_urdf(relative: str) -> Path:
+    """A URDF of example-robot-data's robots folder (the wheel has no importable module)."""
+    from importlib.metadata import distribution
+
+    robots = distribution("example-robot-data").locate_file(
+        "cmeel.prefix/share/example-robot-data/robots"
+    )
+    return Path(str(robots)) / relative
+
+
+def test_floating_model_compiles_strict_and_matches(tmp_path: Path) -> None:
+    """Solo12's free-flyer model (every kind of Function) passes strict gcc and, compiled
+    into one library, gives the interpreted numbers (1e-12)."""
+    from analyzer.model import RobotModel
+
+    model = RobotModel.from_urdf(
+        example_robot_urdf("solo_description/robots/solo12.urdf"), floating=True
+    )
+    functions = [
+        *(
+            f
+            for frame in ("FL_FOOT", "HR_FOOT")
+            for f in (
+                model.frame_pose(frame),
+                model.frame_jacobian(frame),
+                model.frame_jdot_qdot(frame),
+            )
+        ),
+        model.mass_matrix(),
+        model.bias_forces(),
+        model.gravity(),
+        model.com(),
+        model.com_jacobian(),
+        model.integrate(),
+        model.difference(),
+    ]
+    c_file = tmp_path / "quadruped.c"
+    c_file.write_text(codegen.generate_source(functions, "quadruped"))
+    done = subprocess.run(
+        ["gcc", *STRICT_C, "-c", str(c_file), "-o", str(tmp_path / "quadruped.o")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    compiled = codegen.compile_functions(functions, "quadruped", cache_dir=tmp_path / "c")
+    rng = np.random.default_rng(5)
+    for angle in (0.0, 1e-5, 0.7, 4.0):  # base rotation of integrate: both branches, > pi
+        quat = rng.normal(size=4)
+        joints = rng.uniform(-2.0, 2.0, model.nv - 6)
+        q = np.concatenate([rng.uniform(-1, 1, 3), quat / np.linalg.norm(quat), joints])
+        q1 = np.concatenate(
+            [rng.uniform(-1, 1, 3), np.roll(quat, 1) / np.linalg.norm(quat), joints]
+        )
+        v = rng.uniform(-2.0, 2.0, model.nv)
+        v[3:6] *= angle / np.linalg.norm(v[3:6])
+        inputs = {"q": q, "dq": v, "dt": 1.0, "q0": q, "q1": q1}
+        for f in functions:
+            args = [inputs[name] for name in f.name_in()]
             np.testing.assert_allclose(
                 np.array(compiled[f.name()](*args)), np.array(f(*args)), rtol=0, atol=1e-12
             )

@@ -168,3 +168,34 @@ def force_transform(M: Placement) -> ca.SX:
     R, p = M
     zero = ca.DM(3, 3)
     return ca.vertcat(ca.horzcat(R, zero), ca.horzcat(ca.mtimes(skew(p), R), R))
+
+
+def quaternion_matrix(quat: ca.SX) -> ca.SX:
+    """Rotation matrix of a quaternion ``(x, y, z, w)`` (Pinocchio's order in q).
+
+    Written entry-wise as Eigen's ``Quaternion::toRotationMatrix`` (what Pinocchio's free
+    flyer uses), so a quaternion off the unit sphere gives the same matrix as there.
+    """
+    x, y, z, w = quat[0], quat[1], quat[2], quat[3]
+    tx, ty, tz = 2 * x, 2 * y, 2 * z
+    twx, twy, twz = tx * w, ty * w, tz * w
+    txx, txy, txz = tx * x, ty * x, tz * x
+    tyy, tyz, tzz = ty * y, tz * y, tz * z
+    return ca.vertcat(
+        ca.horzcat(1 - (tyy + tzz), txy - twz, txz + twy),
+        ca.horzcat(txy + twz, 1 - (txx + tzz), tyz - twx),
+        ca.horzcat(txz - twy, tyz + twx, 1 - (txx + tyy)),
+    )
+
+
+def mass_and_com(inertia: np.ndarray) -> tuple[float, np.ndarray]:
+    """Mass (kg) and centre of mass (3,) in m of a numeric spatial inertia.
+
+    The inverse of :func:`spatial_inertia`'s first column block: ``m = I[0, 0]`` and
+    ``m [c]x = I[3:, :3]``; a massless body has its centre of mass at the origin.
+    """
+    mass = float(inertia[0, 0])
+    if mass == 0.0:
+        return 0.0, np.zeros(3)
+    C = inertia[3:, :3] / mass
+    return mass, np.array([C[2, 1], C[0, 2], C[1, 0]])

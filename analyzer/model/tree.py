@@ -1,8 +1,10 @@
 """Numeric kinematic tree in Pinocchio's joint order, built from a parsed URDF.
 
 Fixed joints are folded away: every link becomes a frame rigidly attached to the nearest
-moving joint above it (or to the world), and its mass properties are added to that
-joint's body, as Pinocchio does (links attached to the world carry no dynamics).
+moving joint above it (or to the root link), and its mass properties are added to that
+joint's body, as Pinocchio does. The links rigidly attached to the root link make the base
+body (:attr:`KinematicTree.base_inertia`): a fixed-base model ignores it (they are welded
+to the world, as in Pinocchio), a floating-base model carries it on its free-flyer joint.
 """
 
 from __future__ import annotations
@@ -67,12 +69,15 @@ class KinematicTree:
     """Moving joints in Pinocchio's order (parents before children) and all link frames.
 
     Attributes:
-        joints: the moving joints; ``joints[i]`` is coordinate ``q[i]``.
+        joints: the moving joints; ``joints[i]`` is coordinate ``q[i]`` (of a fixed base).
         frames: one frame per link, in the same depth-first order.
+        base_inertia: (6, 6) spatial inertia of every link rigidly attached to the root
+            link, about the root link's origin, in its axes (the free flyer's body).
     """
 
     joints: tuple[TreeJoint, ...]
     frames: tuple[TreeFrame, ...]
+    base_inertia: np.ndarray
 
     def support(self, joint: int) -> tuple[int, ...]:
         """Indices of the moving joints from the root down to ``joint`` (empty for world)."""
@@ -98,6 +103,7 @@ def build_tree(robot: UrdfRobot) -> KinematicTree:
     """
     moving: list[dict] = []
     frames: list[TreeFrame] = []
+    base = np.zeros((6, 6))
     # (joint into the link or None for the root, its parent moving joint, parent link's
     # placement in that joint's frame); a moving joint gets its index when visited.
     todo: list[tuple[UrdfJoint | None, int, np.ndarray]] = [(None, WORLD, np.eye(4))]
@@ -113,12 +119,15 @@ def build_tree(robot: UrdfRobot) -> KinematicTree:
             joint, T = len(moving) - 1, np.eye(4)
         frames.append(TreeFrame(name=name, joint=joint, placement=T))
         inertial = robot.link(name).inertial
-        if joint != WORLD and inertial is not None:
+        if inertial is not None:
             body = spatial_inertia(inertial.mass, inertial.com, inertial.inertia)
-            moving[joint]["inertia"] += inertia_in_parent(body, T[:3, :3], T[:3, 3])
+            inertia = moving[joint]["inertia"] if joint != WORLD else base
+            inertia += inertia_in_parent(body, T[:3, :3], T[:3, 3])
         todo.extend((j, joint, T) for j in reversed(robot.child_joints(name)))
     return KinematicTree(
-        joints=tuple(TreeJoint(**fields) for fields in moving), frames=tuple(frames)
+        joints=tuple(TreeJoint(**fields) for fields in moving),
+        frames=tuple(frames),
+        base_inertia=base,
     )
 
 

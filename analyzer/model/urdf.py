@@ -12,10 +12,16 @@ Decisions (taken to behave like Pinocchio, whose URDF parser is urdfdom):
   and, without ``<limit>``, its velocity and effort limits are +inf (Pinocchio's values).
 * ``<mimic>`` is refused (urdfdom would read the joint as an independent coordinate, which
   silently changes the model): a :class:`~analyzer.errors.ModelError` names the joint.
-* ``floating`` and ``planar`` joints are refused: the model is a fixed-base tree.
+* ``floating`` and ``planar`` joints are refused: the model is a tree whose root link is
+  welded to the world or free (``RobotModel.from_urdf(path, floating=True)``), never a
+  floating joint inside the tree.
 * A zero ``axis`` is refused (urdfdom keeps it and the joint does nothing); any other axis
   is normalised. Non-finite numbers in an ``origin`` or ``axis`` are refused.
 * Visual materials are cosmetic: an unknown material name gives the default colour.
+* A mesh ``scale`` may have negative components (a mirrored mesh, e.g. Talos's
+  ``(1, -1, 1)``: the mesh's business, as for urdfdom); box, cylinder and sphere sizes must
+  be >= 0. Mesh file names are kept as written (``package://...`` is resolved by the
+  viewer, see ``analyzer.log.foxglove.resolve_mesh``).
 
 Size: one format's reader; most lines are the checks of each element with the error
 message that names the file, the element and what was expected.
@@ -390,7 +396,8 @@ class _Context:
         shape = shapes[0]
         at = f"{where} <{shape.tag}>"
         mesh = None
-        # sizes in m (mesh: scale factors): finite and >= 0, or the scene is unusable
+        # sizes in m: finite and >= 0, or the scene is unusable; mesh scale factors: finite
+        # (negative mirrors the mesh)
         if shape.tag == "box":
             size = self.numbers(shape.get("size"), 3, f"{at} size", (0.0, 0.0, 0.0))
         elif shape.tag == "cylinder":
@@ -403,7 +410,7 @@ class _Context:
         else:
             mesh = self.attr(shape, "filename", at)
             size = self.numbers(shape.get("scale"), 3, f"{at} scale", (1.0, 1.0, 1.0))
-        if min(size) < 0.0:
+        if shape.tag != "mesh" and min(size) < 0.0:
             raise self.error(f"{at}", f"sizes >= 0, got {tuple(float(x) for x in size)}")
         material = elem.find("material")
         rgba = DEFAULT_RGBA

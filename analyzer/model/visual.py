@@ -22,7 +22,8 @@ class Visual:
         origin: (4, 4) placement of the geometry in the link frame (read-only array).
         geometry: ``'box'``, ``'cylinder'``, ``'sphere'`` or ``'mesh'``.
         size: box: (x, y, z) edge lengths in m; cylinder: (radius, length) in m, axis
-            along the geometry's z; sphere: (radius,) in m; mesh: (sx, sy, sz) scale.
+            along the geometry's z; sphere: (radius,) in m; mesh: (sx, sy, sz) scale (a negative
+            factor mirrors the mesh).
         mesh: the mesh file name exactly as written in the URDF (e.g.
             ``package://...``); never resolved or required to exist. None otherwise.
         rgba: colour, each component in [0, 1].
