@@ -879,6 +879,7 @@ MINIMAL = {
     "joint_position": {"joints": [0], "target": "initial"},
     "joint_limit": {"joint": 0},
     "obstacle_distance": {"frame": "ee", "center": [0.5, 0, 0.5], "radius": 0.1},
+    "contact": {"frame": "ee"},
 }
 """The required keys of every registered type, written by hand (not from the declarations)."""
 
@@ -892,7 +893,9 @@ def test_every_registered_type_builds_from_a_minimal_table(panda):
         )
         assert isinstance(task, TASK_TYPES[kind])
         assert task.weight == 1.0 and task.activation is None
-        assert (task.gains.kp, task.gains.kd) == (100.0, 20.0)  # documented defaults
+        # documented defaults (a contact's motion constraint: kp = 0, kd = 2 sqrt(kp))
+        gains = (0.0, 0.0) if kind == "contact" else (100.0, 20.0)
+        assert (task.gains.kp, task.gains.kd) == gains
 
 
 @pytest.mark.parametrize(
@@ -933,8 +936,8 @@ def test_unknown_frame_lists_every_leaf_frame_not_a_truncated_list(panda):
 # --------------------------------------------------------------------- key declarations
 
 
-def parse(panda, kind: str, level: str = "torque", **keys):
-    table = {"name": kind, "type": kind, **MINIMAL[kind], **keys}
+def parse(panda, task_type: str, level: str = "torque", **keys):
+    table = {"name": task_type, "type": task_type, **MINIMAL[task_type], **keys}
     return task_from_table(table, "tasks[0]", None, panda, level)
 
 

@@ -12,6 +12,14 @@ Convention for the command variable ``u``: ``u = dq`` (rad/s) at the velocity le
 ``u = ddq`` (rad/s^2) at the acceleration and torque levels; at the torque level the
 runner logs ``tau = M u + h`` (the controller may use ``mass_matrix``/``bias`` for
 torque regularisation or torque limits).
+
+Contacts (torque level, :mod:`analyzer.controllers.hqp.contacts`): a step may carry
+:class:`ContactRows`, one per contact task of the case (``StepInput.contacts``). A
+controller that handles them (the HQP controller) adds the contact forces f to its
+decision variables, keeps ``u = v̇`` (the generalized acceleration, nv numbers: with a
+floating base the base's 6 velocity coordinates first) as ``StepResult.command`` and
+returns the actuator torques ``τ = M_a v̇ + h_a − J_aᵀ f`` and the forces in
+``StepResult.torque`` and ``StepResult.forces``: the runner must log that τ, not M u + h.
 """
 
 from __future__ import annotations
@@ -56,6 +64,43 @@ class TaskRows:
     def dim(self) -> int:
         """Number of rows m."""
         return int(self.A.shape[0])
+
+
+@dataclass(frozen=True)
+class ContactRows:
+    """One contact task evaluated at the current state (torque level).
+
+    The contact's motion constraint is ``jacobian v̇ = desired`` (``desired = a_des − J̇ v``,
+    :mod:`analyzer.tasks.contact`); its force (3 numbers for a point contact, the wrench
+    ``[force; torque]`` about the frame origin, 6 numbers, for a surface contact; world
+    axes, as the LOCAL_WORLD_ALIGNED Jacobian) enters the dynamics as ``jacobianᵀ f``.
+
+    Attributes:
+        name: the contact task's name.
+        kind: ``"point"`` or ``"surface"``.
+        jacobian: (3 | 6, nv) frame Jacobian, unscaled ([linear; angular] for a surface).
+        desired: (3 | 6,) right side of the motion constraint (m/s², rad/s²).
+        friction: μ of the friction pyramid.
+        normal: (3,) unit contact normal (world), pointing out of the surface.
+        f_min, f_max: bounds of the normal force n·f (N; ``f_max`` inf when unbounded).
+        size: (lx, ly) sides of a surface contact's rectangle (m), along the tangents
+            of :func:`analyzer.controllers.hqp.contacts.tangents`; None for a point.
+    """
+
+    name: str
+    kind: str
+    jacobian: np.ndarray
+    desired: np.ndarray
+    friction: float
+    normal: np.ndarray
+    f_min: float = 0.0
+    f_max: float = float("inf")
+    size: tuple[float, float] | None = None
+
+    @property
+    def dim(self) -> int:
+        """Number of force variables and motion-constraint rows (3 or 6)."""
+        return int(self.jacobian.shape[0])
 
 
 class _Stacks:
@@ -122,6 +167,8 @@ class StepInput(_Stacks):
             bound to that model (``bind``, ``needs_rows`` false: the HQP controller's
             compiled step evaluates the rows from q, dq, p inside its own Function); None
             when ``tasks`` holds every task's rows.
+        contacts: the :class:`ContactRows` of every contact task of the case, by name
+            (those in the stacks are the step's active contacts); empty without contacts.
     """
 
     t: float
@@ -135,6 +182,7 @@ class StepInput(_Stacks):
     mass_matrix: np.ndarray | None = None
     bias: np.ndarray | None = None
     parameters: np.ndarray | None = None
+    contacts: Mapping[str, ContactRows] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -159,6 +207,11 @@ class StepResult:
             the command, column 1 + i for the cascade truncated at level i of
             ``StepInput.new`` (``level_commands`` may then be empty); None: the run
             computes them from ``command`` and ``level_commands``.
+        torque: with contacts or a floating base, the actuator torques τ (one per
+            actuated velocity coordinate; the command sent to the robot); None: the
+            runner's ``M u + h``.
+        forces: with contacts, each active contact's force (3) or wrench (6), world axes
+            (N, N m), by name; empty otherwise.
     """
 
     command: np.ndarray
@@ -169,6 +222,8 @@ class StepResult:
     extras: Mapping[str, Any] = field(default_factory=dict)
     retries: int = 0
     task_residuals: np.ndarray | None = None
+    torque: np.ndarray | None = None
+    forces: Mapping[str, np.ndarray] = field(default_factory=dict)
 
 
 class Controller(Protocol):

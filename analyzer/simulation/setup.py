@@ -140,9 +140,17 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
                     f"an equality task (controller {case.controller!r} takes equality tasks only)",
                     table.get("type"),
                 )
+    contacts = frozenset(name for name, task in tasks.items() if task.contact)
+    if contacts and not getattr(cls, "supports_contacts", False):
+        raise case.error(
+            "controller",
+            f"a controller that handles contact tasks ({sorted(contacts)}): 'hqp'",
+            case.controller,
+        )
     schedule = Schedule(case.schedule)
     for ev in schedule.events:
-        reason = cls.unsupported_event(ev.old, ev.new, case.transition)
+        kwargs = {"contacts": contacts} if contacts else {}
+        reason = cls.unsupported_event(ev.old, ev.new, case.transition, **kwargs)
         if reason:
             raise case.error(
                 f"schedule[{ev.index}].stack",

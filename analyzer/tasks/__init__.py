@@ -15,6 +15,7 @@ from typing import Any
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
 from analyzer.tasks.base import LEVELS, Task, TaskExpressions, check_level
+from analyzer.tasks.contact import Contact
 from analyzer.tasks.frame_orientation import FrameOrientation
 from analyzer.tasks.frame_pose import FramePose
 from analyzer.tasks.frame_position import FramePosition
@@ -33,6 +34,7 @@ TASK_TYPES: dict[str, type[Task]] = {
     "joint_position": JointPosition,
     "joint_limit": JointLimit,
     "obstacle_distance": ObstacleDistance,
+    "contact": Contact,
 }
 """The case's ``type`` key -> task class."""
 

@@ -274,6 +274,9 @@ class Task:
     """Activation kinds its signal can drive (empty: no signal, no activation table)."""
     equality: ClassVar[bool] = True
     """True when lower == upper (a property on types where it depends on the table)."""
+    contact: ClassVar[bool] = False
+    """True for a contact (:mod:`analyzer.tasks.contact`): the torque-level HQP lifts its
+    rows into the contact level and gives it force variables."""
 
     @classmethod
     def table_keys(cls) -> tuple[TaskKey, ...]:

@@ -40,7 +40,7 @@ def reference_groups() -> list[tuple[str, tuple[TaskKey, ...]]]:
     """
     groups: list[tuple[str, tuple[TaskKey, ...]]] = [(COMMON, COMMON_KEYS)]
     for kind, cls in TASK_TYPES.items():
-        groups.append((kind, cls.table_keys()[len(COMMON_KEYS) :]))
+        groups.append((kind, [k for k in cls.table_keys() if k not in COMMON_KEYS]))
     return groups
 
 

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from analyzer.codegen import CompiledEvaluator, maybe_compile
-from analyzer.controllers.base import TaskRows
+from analyzer.controllers.base import ContactRows, TaskRows
 from analyzer.tasks.base import consistent_bounds
 from analyzer.tasks.singular_split import SplitTask, split_task
 
@@ -42,13 +42,15 @@ def box_violation(r: Any, lower: Any, upper: Any, maximum: Any = np.maximum) -> 
 
 @dataclass(frozen=True)
 class TaskLayout:
-    """Where one task's numbers sit in the outputs of the compiled task Function."""
+    """Where one task's numbers sit in the outputs of the compiled task Function;
+    ``contact`` marks a contact task (:func:`contact_rows`)."""
 
     name: str
     rows: slice
     dims: slice
     signal: int | None
     equality: bool
+    contact: bool = False
 
 
 class TaskOutputs(NamedTuple):
@@ -161,7 +163,14 @@ def build_task_model(
             signal = len(sig)
             sig.append(ex.signal)
         layouts.append(
-            TaskLayout(name, slice(row, row + m), slice(dim, dim + d), signal, task.equality)
+            TaskLayout(
+                name,
+                slice(row, row + m),
+                slice(dim, dim + d),
+                signal,
+                task.equality,
+                task.contact,
+            )
         )
         row += m
         dim += d
@@ -248,6 +257,18 @@ def singular_splits(task_model: TaskModel, A, lo, up) -> dict[str, SplitTask]:
     return {
         name: split_task(scaled_rows(task_model, name, A, lo, up), spec)
         for name, spec in task_model.split.items()
+    }
+
+
+def contact_rows(task_model: TaskModel, A, lo) -> dict[str, ContactRows]:
+    """The :class:`~analyzer.controllers.base.ContactRows` of every contact task at a
+    step (``StepInput.contacts``), from the task Function's unscaled rows (A = J, lower =
+    a_des − J̇ v) and each contact's own data (:meth:`analyzer.tasks.contact.Contact.
+    contact_rows`); empty without contact tasks."""
+    return {
+        lay.name: task_model.tasks[lay.name].contact_rows(A[lay.rows], lo[lay.rows])
+        for lay in task_model.layouts
+        if lay.contact
     }
 
 

@@ -15,6 +15,15 @@ import numpy as np
 
 from analyzer.controllers.base import PlanQuery, StepInput, StepResult
 from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, Settings
+from analyzer.controllers.hqp.contacts import (
+    CONTACT_LEVEL,
+    FLOATING_BASE,
+    changed_contact,
+    contact_change,
+    contact_input,
+    contact_problem,
+    lifted,
+)
 from analyzer.controllers.hqp.failures import qp_failure, unsupported_result
 from analyzer.controllers.hqp.plan import Plan
 from analyzer.controllers.hqp.solvers import SOLVERS, solver_spec
@@ -149,8 +158,18 @@ class HQPController:
     levels: ClassVar[frozenset[str]] = frozenset({"velocity", "acceleration", "torque"})
     transitions: ClassVar[frozenset[str]] = frozenset({"abrupt", "hqp"})
 
-    def __init__(self, *, nq: int, level: str, transition: str, **options: Any) -> None:
-        """Validate the options; nothing is built before the first step of a stack shape."""
+    def __init__(
+        self, *, nq: int, level: str, transition: str, floating: bool = False, **options: Any
+    ) -> None:
+        """Validate the options; nothing is built before the first step of a stack shape.
+
+        ``nq`` is the size of the command u (nv, the velocity coordinates, for a floating
+        base); ``floating`` (not a case option: the model's) makes the first 6 of them the
+        unactuated base (torque level only, :mod:`.contacts`). Why from the construction,
+        not the step input: like nq it is a property of the robot, fixed for the run, and
+        it decides the structure of every plan (the contact level is always there), which
+        the controller caches.
+        """
         unknown = sorted(set(options) - OPTIONS)
         if unknown:
             raise ValueError(
@@ -163,7 +182,10 @@ class HQPController:
             raise ValueError(
                 f"transition: expected one of {sorted(self.transitions)}, got {transition!r}"
             )
+        if floating and level != "torque":
+            raise ValueError(f"floating: a floating base needs the torque level, got {level!r}")
         self.nq = int(nq)
+        self.unactuated = FLOATING_BASE if floating else 0
         self.level = level
         self.transition = transition
         self.solver = str(options.get("solver", "qpoases"))
@@ -200,6 +222,7 @@ class HQPController:
         self._fast: dict[tuple, tuple[Any, tuple[tuple[str, int, bool], ...]]] = {}
         self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
         self._built = 0  # plans built, cold retries included
+        self._contact_tasks: frozenset[str] = frozenset()  # the bound task model's contacts
 
     @staticmethod
     def _mode(mode: Any, fused: Any) -> str:
@@ -212,18 +235,41 @@ class HQPController:
             raise ValueError(f"options 'mode' = {mode!r} and 'fused' = {fused!r} disagree")
         return mode or alias or "step"
 
+    supports_contacts: ClassVar[bool] = True
+    """Contact tasks (:mod:`analyzer.tasks.contact`) are handled (:mod:`.contacts`)."""
+
     @classmethod
     def unsupported_event(
-        cls, old: Stack, new: Stack, transition: str, swap: str = PAPER
+        cls,
+        old: Stack,
+        new: Stack,
+        transition: str,
+        swap: str = PAPER,
+        contacts: frozenset[str] = frozenset(),
     ) -> str | None:
         """Why ``old -> new`` has no exact continuous construction (None if it has one).
 
         Both values of ``swap`` support the same events (every pair of stacks over up to
         four tasks: tested for ``"paper"``, checked once for ``"new_order"``), so a check
-        without the option also holds for ``"new_order"`` there.
+        without the option also holds for ``"new_order"`` there. ``contacts`` names the
+        case's contact tasks: an ``"hqp"`` event that inserts or removes one is refused
+        (only abrupt contact changes exist yet); the others are checked on the stacks
+        the cascade solves, the contacts lifted into the contact level (:mod:`.contacts`).
         """
         if transition != "hqp" or old == new:
             return None
+        if contacts:
+            held = {t for s in (old, new) for level in s for t in level if t in contacts}
+            reason = changed_contact(
+                {t for level in old for t in level} & held,
+                {t for level in new for t in level} & held,
+            )
+            if reason:
+                return f"hqp transition {old} -> {new}: {reason}"
+            if held:
+                old, new = lifted(old, tuple(held)), lifted(new, tuple(held))
+                if old == new:
+                    return None
         try:
             event_construction(old, new, swap)
         except UnsupportedTransitionError as exc:
@@ -264,7 +310,7 @@ class HQPController:
             (t, 0 if not h > 0.0 else 1 if h < 1.0 else 2)
             for t, h in ((t, _unit(v)) for t, v in inp.activation.items())
         )
-        fast = (inp.old, inp.new, inp.beta < 1.0, classes)
+        fast = (inp.old, inp.new, inp.beta < 1.0, classes, self._columns(inp))
         hit = self._fast.get(fast)
         if hit is not None:
             compiled, shape = hit
@@ -284,7 +330,8 @@ class HQPController:
         if missing:
             raise ValueError(f"step input: task {missing[0]!r} of the stack has no rows")
         shape = tuple(sorted((t, inp.tasks[t].dim, bool(inp.tasks[t].equality)) for t in tasks))
-        key = (old, new, in_transition, partial, state_full, shape)
+        columns = self._columns(inp)
+        key = (old, new, in_transition, partial, state_full, shape, columns)
         if key not in self._plans:
             self._built += 1
             try:
@@ -302,7 +349,7 @@ class HQPController:
                 self._plans[key] = CompiledPlan(
                     plan,
                     {t: dim for t, dim, _ in shape},
-                    self._settings(),
+                    self._settings(columns),
                     solver=self.solver,
                     solver_options=self.solver_options,
                     mode="reference" if self.mode == "reference" else "fused",
@@ -310,9 +357,14 @@ class HQPController:
                 )
         return self._plans[key], shape
 
-    def _settings(self) -> Settings:
+    def _columns(self, inp: StepInput | PlanQuery) -> int:
+        """Size of the cascade's variable: nq, or nv + nf with the contact level."""
+        top = inp.tasks.get(CONTACT_LEVEL)
+        return self.nq if top is None else int(top.A.shape[1])
+
+    def _settings(self, columns: int) -> Settings:
         return Settings(
-            self.nq,
+            columns,
             self.level == "torque",
             self.regularization,
             self.proximal,
@@ -348,10 +400,19 @@ class HQPController:
         ``error_on_fail = true`` (a failed QP stops the evaluation; its status is read
         then only). Binding again replaces the step.
 
+        A task model with contact tasks (layouts marked ``contact``), or a floating base,
+        binds no compiled step (the contact level is built in numpy, :mod:`.contacts`; the
+        compiled step does not hold it yet): the run then hands :meth:`step` the rows and
+        the :class:`~analyzer.controllers.base.ContactRows` (fused path), and a step whose
+        stack holds one of these contacts without its ContactRows is refused.
+
         Raises:
             ValueError: the task model's level or joints are not the controller's.
         """
-        if self.mode != "step":
+        self._contact_tasks = frozenset(
+            lay.name for lay in task_model.layouts if getattr(lay, "contact", False)
+        )
+        if self.mode != "step" or self._contact_tasks or self.unactuated:
             return
         if (task_model.level, task_model.nq) != (self.level, self.nq):
             raise ValueError(
@@ -430,17 +491,13 @@ class HQPController:
             if self._compiled_step is None:
                 raise ValueError("step input with task parameters: the controller is not bound")
             return self._compiled_step.solve(inp)
+        if self.unactuated or self._holds_contacts(inp):
+            return self._contact_step(inp)
         compiled, weights = self.plan(inp)
         if isinstance(compiled, UnsupportedTransitionError):
             return unsupported_result(self.nq, compiled)
         D, e = self._metric(inp)
-        result = self._solve(compiled, inp, weights, D, e)
-        found, status = self._status(compiled, result)
-        retry: dict[str, Any] = {}  # the first attempt's status, when the step was retried
-        if not found and (fresh := self.retry_cold(compiled)) is not None:
-            retry["hot_start_status"] = status
-            compiled, result = fresh, self._solve(fresh, inp, weights, D, e)
-            found, status = self._status(compiled, result)
+        compiled, result, found, status, retry = self._solve_retried(compiled, inp, weights, D, e)
         return StepResult(
             command=result.command,
             found=found,
@@ -449,6 +506,71 @@ class HQPController:
             level_commands=self.level_commands(compiled, result.node_commands, inp.new, D, e),
             extras={**self._extras(compiled, result), **retry},
             retries=len(retry),
+        )
+
+    def _solve_retried(
+        self,
+        compiled: CompiledPlan,
+        inp: StepInput,
+        weights: list[float],
+        D: np.ndarray | None,
+        e: np.ndarray | None,
+    ) -> tuple[CompiledPlan, PlanResult, bool, str, dict[str, Any]]:
+        """Solve, and once more from a cold start when that failed (:meth:`retry_cold`):
+        the plan solved last, its result, found, status and the retry's record (the first
+        attempt's status, empty without a retry)."""
+        result = self._solve(compiled, inp, weights, D, e)
+        found, status = self._status(compiled, result)
+        retry: dict[str, Any] = {}
+        if not found and (fresh := self.retry_cold(compiled)) is not None:
+            retry["hot_start_status"] = status
+            compiled, result = fresh, self._solve(fresh, inp, weights, D, e)
+            found, status = self._status(compiled, result)
+        return compiled, result, found, status, retry
+
+    def _holds_contacts(self, inp: StepInput) -> bool:
+        """True when a stack of the step holds a contact task.
+
+        Raises:
+            ValueError: a contact task of the bound task model is in a stack without its
+                ContactRows (it would be solved as an ordinary task, without forces).
+        """
+        tasks = {t for stack in (inp.old, inp.new) for level in stack for t in level}
+        missing = sorted((tasks & self._contact_tasks) - set(inp.contacts))
+        if missing:
+            raise ValueError(f"step input: contact task {missing[0]!r} has no ContactRows")
+        return bool(tasks & set(inp.contacts))
+
+    def _contact_step(self, inp: StepInput) -> StepResult:
+        """One step in x = [v̇; f] with the contact level on top (:mod:`.contacts`):
+        ``command`` is v̇ (nv), ``torque`` τ, ``forces`` each contact's force."""
+        if self.level != "torque":
+            raise ValueError(f"step input: contacts need the torque level, not {self.level!r}")
+        if self.transition == "hqp" and inp.in_transition and (why := contact_change(inp)):
+            return unsupported_result(self.nq, UnsupportedTransitionError(why))
+        problem = contact_problem(inp, self.nq, self.unactuated)
+        lifted_inp = contact_input(inp, problem)
+        compiled, weights = self.plan(lifted_inp)
+        if isinstance(compiled, UnsupportedTransitionError):
+            return unsupported_result(self.nq, compiled)
+        M, h = self._metric(inp)
+        D, e = problem.metric(M, h)
+        compiled, result, found, status, retry = self._solve_retried(
+            compiled, lifted_inp, weights, D, e
+        )
+        x = result.command
+        aliases = {c.name: CONTACT_LEVEL for c in problem.contacts}
+        nodes = self.level_nodes(compiled, inp.new, aliases)
+        return StepResult(
+            command=x[: self.nq].copy(),
+            found=found,
+            status=status,
+            qp_count=len(compiled.nodes),
+            level_commands=tuple(result.node_commands[n, : self.nq].copy() for n in nodes),
+            extras={**self._extras(compiled, result), **retry},
+            retries=len(retry),
+            torque=problem.torque(x, M, h),
+            forces=problem.forces(x),
         )
 
     @staticmethod
@@ -483,18 +605,24 @@ class HQPController:
             return False, f"{self.solver}: non-finite command"
         return True, "ok"
 
-    def level_nodes(self, compiled: CompiledPlan, new: Stack) -> tuple[int | None, ...]:
+    def level_nodes(
+        self, compiled: CompiledPlan, new: Stack, aliases: Mapping[str, str] | None = None
+    ) -> tuple[int | None, ...]:
         """For each level of the nominal ``new`` stack, the QP (index in solve order) whose
         solution is the command truncated at that level; None before any level is solved
-        (the unconstrained minimiser of the damping). Cached per (plan, stack)."""
-        key = (compiled, new)
+        (the unconstrained minimiser of the damping). ``aliases`` maps the contact tasks
+        to the contact level that holds their rows (which is solved first, so no level
+        is None then). Cached per (plan, stack, aliases)."""
+        aliases = dict(aliases or {})
+        key = (compiled, new, frozenset(aliases.items()))
         if key not in self._level_nodes:
             plan: Plan = compiled.plan
             output = plan.cascade(plan.output)
             where = {b.task: i for i, level in enumerate(output.levels) for b in level}
             chain = compiled.engine.chains[plan.output]
-            nodes, deepest = [], -1
+            nodes, deepest = [], 0 if CONTACT_LEVEL in where else -1
             for level in new:
+                level = [aliases.get(t, t) for t in level]
                 deepest = max([deepest, *(where[t] for t in level if t in where)])
                 nodes.append(chain[deepest] if deepest >= 0 else None)
             self._level_nodes[key] = tuple(nodes)
