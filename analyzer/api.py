@@ -6,7 +6,7 @@ Example::
     case = analyzer.load_case("planar_insertion_idv")          # a name in cases/ or a path
     run = analyzer.run(case)                                   # in memory, nothing written
     run.metrics["continuity"]["max_command_jump"]
-    run.t, run.q, run.command                                  # (steps,), (steps, nq)
+    run.t, run.q, run.command                                  # (steps,), (steps, nq), (steps, nv)
     run.tasks["ee"].error                                      # (steps, dim)
     run.solver.qp_count, run.solver.step_time_s, run.solver.found
     df = run.to_dataframe()                                    # needs pandas
@@ -71,17 +71,34 @@ class Run:
 
     @property
     def q(self) -> np.ndarray:
-        """(K, nq) joint positions (rad or m)."""
+        """(K, nq) joint positions (rad or m); a floating base: the base position (m) and
+        quaternion xyzw first (nq = 7 + joints)."""
         return self.data.q
 
     @property
     def dq(self) -> np.ndarray:
-        """(K, nq) joint velocities."""
+        """(K, nv) joint velocities; a floating base: the base twist in the base frame
+        first (nv = 6 + joints)."""
         return self.data.dq
 
     @property
+    def joint_q(self) -> np.ndarray:
+        """(K, n) positions of the actuated joints (``q`` without a floating base's pose)."""
+        return self.data.joint_q
+
+    @property
+    def joint_dq(self) -> np.ndarray:
+        """(K, n) rates of the actuated joints (``dq`` without a floating base's twist)."""
+        return self.data.joint_dq
+
+    @property
+    def base_position(self) -> np.ndarray | None:
+        """(K, 3) a floating base's position in the world (m); None on a fixed base."""
+        return self.data.base_position
+
+    @property
     def command(self) -> np.ndarray:
-        """(K, nq) the applied command: dq (velocity), ddq (acceleration) or tau (N m)."""
+        """(K, nv) the applied command: dq (velocity), ddq (acceleration) or tau (N m)."""
         return self.data.command
 
     @property

@@ -28,7 +28,10 @@ on_failure             no         ``brake`` (default: a command that stops the j
                                   ``velocity_factor`` (x the URDF velocity limit, default 10): a
                                   state outside it ends the run as diverged
                                   (analyzer.simulation.envelope)
-[initial]              yes        ``q`` (nq numbers), ``dq`` (optional, zeros)
+base                   no         ``fixed`` (default: the root link welded to the world) |
+                                  ``floating`` (a free-flyer base, analyzer.model.robot_model)
+[initial]              yes        ``q`` (nq numbers), ``dq`` (optional, zeros); ``posture``,
+                                  ``base_position``, ``base_rpy``: analyzer.initial
 [[tasks]]              yes        task tables, see :mod:`analyzer.tasks`
 [[schedule]]           yes        ``t``, ``stack`` (levels, highest first), ``duration``,
                                   ``profile``; the first entry has t = 0
@@ -53,12 +56,15 @@ from typing import Any
 from analyzer.activation import PROFILES
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError, ModelError, did_you_mean
+from analyzer.initial import read_initial
 from analyzer.model.paths import REPO_ROOT
 from analyzer.stack import Stack, as_stack
 
 CASES_DIR = REPO_ROOT / "cases"
 LEVELS = ("velocity", "acceleration", "torque")
 INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
+BASES = ("fixed", "floating")
+"""Values of ``base``, the default first."""
 FAILURE_POLICIES = ("brake", "hold", "stop")
 """Values of ``on_failure``, the default first (:mod:`analyzer.simulation.fallback`)."""
 DEFAULT_JOINT_MARGIN = 0.2
@@ -82,6 +88,7 @@ _TOP_KEYS = {
     "on_failure",
     "envelope",
     "initial",
+    "base",
     "tasks",
     "schedule",
     "controller_options",
@@ -125,6 +132,15 @@ class Case:
     velocity_factor: float = DEFAULT_VELOCITY_FACTOR
     paper: Mapping[str, Any] = field(default_factory=dict)
     raw: Mapping[str, Any] = field(default_factory=dict)
+    base: str = "fixed"
+    initial_posture: str | None = None
+    initial_base_position: tuple[float, ...] | None = None
+    initial_base_rpy: tuple[float, ...] | None = None
+
+    @property
+    def floating(self) -> bool:
+        """True for a floating-base case (``base = "floating"``)."""
+        return self.base == "floating"
 
     @property
     def steps(self) -> int:
@@ -290,10 +306,8 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
     default_integrator = "euler" if level == "velocity" else "semi_implicit_euler"
     profile = top.string("profile", PROFILES, default="cubic")
 
-    initial = top.table("initial")
-    initial.check_keys({"q", "dq"})
-    q0 = tuple(initial.vector("q"))
-    dq0 = initial.vector("dq", len(q0), default=None)
+    base = top.string("base", BASES, default=BASES[0])
+    initial = read_initial(top.table("initial"), base)
 
     tasks = raw.get("tasks")
     if not isinstance(tasks, list) or not tasks or not all(isinstance(t, dict) for t in tasks):
@@ -324,8 +338,8 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
         dt=dt,
         integrator=top.string("integrator", INTEGRATORS, default=default_integrator),
         on_failure=top.string("on_failure", FAILURE_POLICIES, default=FAILURE_POLICIES[0]),
-        initial_q=q0,
-        initial_dq=None if dq0 is None else tuple(dq0),
+        initial_q=initial.q,
+        initial_dq=initial.dq,
         tasks=tuple(tasks),
         schedule=schedule,
         controller_options=dict(_optional_table(top, "controller_options").data),
@@ -334,6 +348,10 @@ def parse_case(raw: Mapping[str, Any], file: Path | None = None) -> Case:
         velocity_factor=envelope.number("velocity_factor", DEFAULT_VELOCITY_FACTOR, positive=True),
         paper=dict(_optional_table(top, "paper").data),
         raw=dict(raw),
+        base=base,
+        initial_posture=initial.posture,
+        initial_base_position=initial.base_position,
+        initial_base_rpy=initial.base_rpy,
     )
 
 

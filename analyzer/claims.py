@@ -43,19 +43,26 @@ def _task(run: Any, name: str) -> Any:
     return run.tasks[name]
 
 
+def _joint_q(run: Any) -> np.ndarray:
+    """(K, n) the actuated joints' positions (``joint`` args index them; a floating
+    base's pose is not a joint)."""
+    return getattr(run, "joint_q", run.q)
+
+
 def max_abs_joint_deg(run: Any, metrics: Mapping[str, Any], joint: int) -> float:
     """Largest |q_joint| over the run, in degrees."""
-    return float(np.degrees(np.max(np.abs(run.q[:, joint]))))
+    return float(np.degrees(np.max(np.abs(_joint_q(run)[:, joint]))))
 
 
 def joint_range_deg(run: Any, metrics: Mapping[str, Any], joint: int) -> list[float]:
     """[min, max] of q_joint over the run, in degrees."""
-    return [float(np.degrees(run.q[:, joint].min())), float(np.degrees(run.q[:, joint].max()))]
+    q = _joint_q(run)[:, joint]
+    return [float(np.degrees(q.min())), float(np.degrees(q.max()))]
 
 
 def min_joint(run: Any, metrics: Mapping[str, Any], joint: int) -> float:
     """Smallest q_joint over the run (rad)."""
-    return float(run.q[:, joint].min())
+    return float(_joint_q(run)[:, joint].min())
 
 
 def min_task_value(
@@ -91,7 +98,7 @@ def border_crossings(run: Any, metrics: Mapping[str, Any], task: str) -> int:
 
 def max_abs_command(run: Any, metrics: Mapping[str, Any], joint: int | None = None) -> float:
     """Largest |command| (rad/s, rad/s² or N·m) over the run, of one joint or of all."""
-    u = run.command if joint is None else run.command[:, joint]
+    u = run.command if joint is None else getattr(run, "joint_command", run.command)[:, joint]
     return float(np.max(np.abs(u)))
 
 
@@ -105,7 +112,7 @@ def metric(run: Any, metrics: Mapping[str, Any], path: str) -> Any:
 
 def max_abs_joint_velocity(run: Any, metrics: Mapping[str, Any], joint: int) -> float:
     """Largest |dq_joint| (rad/s)."""
-    return float(np.max(np.abs(run.dq[:, joint])))
+    return float(np.max(np.abs(getattr(run, "joint_dq", run.dq)[:, joint])))
 
 
 ORDER_STATS = {"min": min, "max": max}

@@ -233,9 +233,16 @@ def export_step_package(
             in Python before anything is written,
             :func:`analyzer.simulation.open_loop.check_open_loop`).
         AnalyzerError: not an HQP case, a case with singular splits, or a bad name.
+        CaseError: a floating-base case (its step package, with q of nq and dq, u of nv
+            numbers, is not written yet; the model package is: ``analyzer codegen ROBOT
+            --floating``).
     """
     from analyzer.simulation.open_loop import check_open_loop, open_loop, schedule_rows
 
+    if setup.case.floating:
+        raise setup.case.error(
+            "base", "a fixed base for a step package (floating bases: not yet)", "floating"
+        )
     if solver not in STEP_SOLVERS:
         raise SolverError(solver, f"cannot be code-generated; expected one of {list(STEP_SOLVERS)}")
     package = check_identifier(package or c_tag(setup.case.name), "package")

@@ -278,7 +278,7 @@ def run_outcome(scenario: LimitScenario | ObstacleScenario, transition: str) -> 
     run = result.run
     if isinstance(scenario, LimitScenario):
         lower, upper = scenario.limits
-        q = run.q[:, scenario.joint]
+        q = run.joint_q[:, scenario.joint]
         extreme = float(np.max(q - upper) if scenario.side == "upper" else np.max(lower - q))
     else:
         extreme = float(scenario.d_ref - np.min(run.tasks["obstacle"].value))

@@ -52,11 +52,6 @@ def compressed_case(name: str, duration: float, **changes):
     return parse_case(raw, path)
 
 
-def held_state(case) -> tuple[np.ndarray, np.ndarray]:
-    q = np.array(case.initial_q, float)
-    return q, np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
-
-
 def sample_steps(plan: np.ndarray, per_plan: int = 3) -> list[int]:
     """A few steps of every plan: first, middle and last occurrence."""
     out: set[int] = set()
@@ -69,7 +64,7 @@ def sample_steps(plan: np.ndarray, per_plan: int = 3) -> list[int]:
 def held_plans(setup, controller) -> np.ndarray:
     """The plan (an index in order of first use) of every control step of the schedule,
     the state held at q0, dq0 (as :func:`open_loop`, also for cases with splits)."""
-    q, dq = held_state(setup.case)
+    q, dq = setup.initial()
     seen: dict[int, int] = {}
     plans = []
     for k in range(setup.case.steps + 1):
@@ -112,7 +107,10 @@ def test_step_input_is_what_the_run_loop_builds(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------------- step Function
 
-PAPER_HQP_CASES = sorted(p.stem for p in list_cases() if load_case(p).controller == "hqp")
+PAPER_HQP_CASES = sorted(
+    p.stem for p in list_cases() if load_case(p).controller == "hqp" and load_case(p).paper
+)  # the paper cases (solo12_base_ik has no [paper]: at its held state every command is
+# ~1e-9, the size of the two paths' solver tolerance, 1.2e-9 apart)
 
 
 @pytest.mark.parametrize("name", PAPER_HQP_CASES)
@@ -172,7 +170,7 @@ def test_step_runner_residuals_equal_the_box_distance_of_its_commands(name: str)
     damping, u = 0, not the torque's)."""
     name, _, level = name.partition("@")
     setup = prepare(compressed_case(name, 0.4, **({"level": level} if level else {})))
-    q, dq = held_state(setup.case)
+    q, dq = setup.initial()
     controller = hqp_controller(setup, mode="fused")
     bound = setup.controller  # mode "step": bound to the task model by prepare
     subs = SplitInput.of(setup.task_model).subs
@@ -223,7 +221,7 @@ def test_a_failed_qp_of_the_step_path_is_flagged_named_and_quiet(
 def test_step_outputs_the_task_values_and_every_qp() -> None:
     setup = prepare(compressed_case("planar_insertion_hqp", 0.2))
     controller = hqp_controller(setup, solver="qpoases", mode="fused")
-    q, dq = held_state(setup.case)
+    q, dq = setup.initial()
     event = setup.schedule.events[0]
     t = event.t + 0.5 * event.duration  # inside the insertion
     inp = step_input(setup, t, q, dq)
@@ -246,7 +244,7 @@ def test_step_outputs_the_task_values_and_every_qp() -> None:
 def test_step_function_refuses_singular_split() -> None:
     setup = prepare(compressed_case("singularity_hqp", 0.2))
     controller = hqp_controller(setup, mode="fused")
-    q, dq = held_state(setup.case)
+    q, dq = setup.initial()
     compiled, _ = plan_and_weights(controller, step_input(setup, 0.0, q, dq))
     with pytest.raises(AnalyzerError, match="singular split"):
         StepFunction(setup.task_model, compiled, "split")

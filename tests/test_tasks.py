@@ -880,6 +880,7 @@ MINIMAL = {
     "joint_limit": {"joint": 0},
     "obstacle_distance": {"frame": "ee", "center": [0.5, 0, 0.5], "radius": 0.1},
     "contact": {"frame": "ee"},
+    "com": {"target": "initial"},
 }
 """The required keys of every registered type, written by hand (not from the declarations)."""
 

@@ -88,7 +88,9 @@ class RunData:
     Attributes:
         path: the MCAP file.
         t: (K,) simulated time in s.
-        q, dq, command: (K, nq).
+        q: (K, nq) (a floating base: base position, quaternion xyzw, then the joints).
+        dq, command: (K, nv) (a floating base: base linear and angular velocity in the
+            base frame, then the joints; ``nv == nq`` on a fixed base).
         step_time_s: (K,) wall time of each controller step in s.
         qp_count: (K,) int.
         found: (K,) bool.
@@ -106,8 +108,8 @@ class RunData:
             initialisation call; kept out of the timing statistics); None: not logged.
         qp_retries: (K,) int, cold retries of each step after a failed solve (0 in logs
             written before they were logged); None: not known.
-        joint_names: names of the nq joints in the order of q (the ``joint_names`` key of
-            the ``analyzer.case`` metadata), empty when the log does not record them.
+        joint_names: names of the actuated joints in the order of q (the ``joint_names``
+            key of the ``analyzer.case`` metadata), empty when the log does not record them.
     """
 
     path: Path
@@ -135,6 +137,39 @@ class RunData:
     def steps(self) -> int:
         """Number K of logged steps."""
         return int(self.t.shape[0])
+
+    @property
+    def floating(self) -> bool:
+        """True for a floating-base run: q holds 7 base numbers and dq 6 before the joints."""
+        return self._offsets != (0, 0)
+
+    @property
+    def _offsets(self) -> tuple[int, int]:
+        """Where the actuated joints start in q and in dq / command."""
+        n = len(self.joint_names)
+        if n and self.q.shape[1] - n == 7 and self.dq.shape[1] - n == 6:
+            return 7, 6
+        return 0, 0
+
+    @property
+    def joint_q(self) -> np.ndarray:
+        """(K, n) positions of the actuated joints (q without a floating base's pose)."""
+        return self.q[:, self._offsets[0] :]
+
+    @property
+    def joint_dq(self) -> np.ndarray:
+        """(K, n) rates of the actuated joints (dq without a floating base's twist)."""
+        return self.dq[:, self._offsets[1] :]
+
+    @property
+    def joint_command(self) -> np.ndarray:
+        """(K, n) the command of the actuated joints (without a floating base's rows)."""
+        return self.command[:, self._offsets[1] :]
+
+    @property
+    def base_position(self) -> np.ndarray | None:
+        """(K, 3) a floating base's position in the world (m), None on a fixed base."""
+        return self.q[:, :3] if self.floating else None
 
     @property
     def name(self) -> str:

@@ -93,11 +93,19 @@ def state_schema() -> Schema:
             {
                 "timestamp": time_schema("Simulated time since the start of the run"),
                 "t": _num("Simulated time in s"),
-                "q": _numbers("Joint positions (rad or m), model joint order"),
-                "dq": _numbers("Joint velocities (rad/s or m/s)"),
+                "q": _numbers(
+                    "Joint positions (rad or m), model joint order; a floating base first "
+                    "has 7 numbers: base position in the world (m), base orientation "
+                    "quaternion qx qy qz qw"
+                ),
+                "dq": _numbers(
+                    "Joint velocities (rad/s or m/s); a floating base first has 6 numbers: "
+                    "base linear (m/s) and angular (rad/s) velocity in the base frame"
+                ),
                 "command": _numbers(
                     "Command: dq (rad/s) at the velocity level, ddq (rad/s^2) at the "
-                    "acceleration level, tau (N m) at the torque level"
+                    "acceleration level, tau (N m) at the torque level; as many numbers "
+                    "as dq"
                 ),
                 "level": _str("Control level: velocity | acceleration | torque"),
             },

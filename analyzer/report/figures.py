@@ -146,6 +146,8 @@ def joint_labels(run: Any, n: int, symbol: str) -> list[str]:
     names = tuple(getattr(run, "joint_names", ()) or ())
     if len(names) == n:
         return list(names)
+    if names and n - len(names) == 6 and getattr(run, "floating", False):  # a base twist first
+        return [f"base {c}" for c in ("vx", "vy", "vz", "wx", "wy", "wz")] + list(names)
     return [f"{symbol}[{i}]" for i in range(n)]
 
 
@@ -217,8 +219,13 @@ def _wants_log(curves: list[tuple[str, np.ndarray]]) -> bool:
 
 
 def _joints(run: Any, windows: list[EventWindow], path: Path) -> Path:
-    labels = joint_labels(run, run.q.shape[1], "q")
-    curves = [(label, run.q[:, i]) for i, label in enumerate(labels)]
+    """The actuated joints' positions, and a floating base's position (m) beside them."""
+    q = getattr(run, "joint_q", run.q)
+    labels = joint_labels(run, q.shape[1], "q")
+    curves = [(label, q[:, i]) for i, label in enumerate(labels)]
+    base = getattr(run, "base_position", None)
+    if base is not None:
+        curves += [(f"base {axis} [m]", base[:, i]) for i, axis in enumerate("xyz")]
     return _time_plot(run, windows, "joint positions", "q [rad or m]", curves, path)
 
 

@@ -18,6 +18,10 @@ at the first state outside the envelope (:func:`analyzer.simulation.loop.simulat
 ERROR event naming the reason, ``metrics.json`` ``complete: false`` and
 ``stop_reason = "diverged"``, ``analyzer run`` exits 1, a sweep row gets
 ``status = "diverged"``.
+
+Floating base: the ranges and speeds are those of the actuated joints (``q[7:]``,
+``dq[6:]``); the base pose and twist are free (a base far away is a result, not a
+divergence), only a non-finite base state is one.
 """
 
 from __future__ import annotations
@@ -33,13 +37,14 @@ DIVERGED = "diverged"
 
 @dataclass(frozen=True, eq=False)
 class Envelope:
-    """Bounds of a sane state (arrays of nq; ±inf where a joint is not checked).
+    """Bounds of a sane state (arrays of n joints; ±inf where a joint is not checked).
 
     Attributes:
-        joint_names: the joints, in the order of q.
+        joint_names: the actuated joints, in the order of q.
         lower, upper: URDF range widened by the margin.
         speed: largest joint speed, ``velocity_factor`` x URDF velocity limit.
         joint_margin, velocity_factor: the case's settings (for the messages).
+        q_offset, v_offset: where the joints start in q and dq (7 and 6 on a floating base).
     """
 
     joint_names: tuple[str, ...]
@@ -48,6 +53,8 @@ class Envelope:
     speed: np.ndarray
     joint_margin: float
     velocity_factor: float
+    q_offset: int = 0
+    v_offset: int = 0
 
     @classmethod
     def of(cls, model: Any, joint_margin: float, velocity_factor: float) -> Envelope:
@@ -61,17 +68,24 @@ class Envelope:
             speed,
             float(joint_margin),
             float(velocity_factor),
+            *(7, 6) if getattr(model, "floating", False) else (0, 0),
         )
 
     def violation(self, q: np.ndarray, dq: np.ndarray) -> str:
         """Why the state ``(q, dq)`` is outside the envelope, or "" when it is inside."""
         if not (np.isfinite(q).all() and np.isfinite(dq).all()):
+            if not (
+                np.isfinite(q[: self.q_offset]).all() and np.isfinite(dq[: self.v_offset]).all()
+            ):
+                return "non-finite state (floating base)"
+            q, dq = q[self.q_offset :], dq[self.v_offset :]
             bad = [
                 n
                 for n, a, b in zip(self.joint_names, q, dq, strict=True)
                 if not (np.isfinite(a) and np.isfinite(b))
             ]
             return f"non-finite state (joint {bad[0]})"
+        q, dq = q[self.q_offset :], dq[self.v_offset :]
         if ((q >= self.lower) & (q <= self.upper) & (np.abs(dq) <= self.speed)).all():
             return ""
         out = np.flatnonzero((q < self.lower) | (q > self.upper))

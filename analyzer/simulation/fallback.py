@@ -19,6 +19,8 @@ the command applied instead is one of:
     it was moving. Holding the last torque instead keeps accelerating the arm while the
     state moves away from where that torque was computed: measured on a torque-level
     joint-limit insertion whose QPs failed, it drove the joint 3.8 rad past its limit.
+    On a floating base the brake acts on all nv velocity coordinates (the base twist
+    too: ``u`` has the shape of ``dq``).
 ``"hold"``
     The last good command is held (the behaviour before ``"brake"``): continuous in the
     command, but at the acceleration and torque levels it can drive the robot (see above).

@@ -1,4 +1,13 @@
-"""Integrators of the closed loop: one control period with the command held (zero-order hold)."""
+"""Integrators of the closed loop: one control period with the command held (zero-order hold).
+
+Fixed base: vector-space updates (``q + dq dt``). Floating base (``setup.integrate``, the
+model's compiled ``integrate()``): the configuration moves on the Lie group, ``q ⊕ v dt``
+(SE(3) exponential of the base's LOCAL twist, joints added), the velocity in the tangent
+space: velocity level ``q ← q ⊕ u dt``; acceleration level, semi-implicit Euler
+``v ← v + v̇ dt, q ← q ⊕ v dt`` (``euler``: ``q ← q ⊕ v dt`` with the old v). ``rk4`` and
+the torque level are refused on a floating base
+(:func:`analyzer.simulation.setup.check_floating_level`).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +23,9 @@ def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
     Function evaluates the same expressions), else ``setup.dynamics`` evaluates them.
     """
     case = setup.case
+    group = getattr(setup, "integrate", None)
+    if group is not None:
+        return integrate_floating(group, case, q, dq, u, dt)
     if case.level == "velocity":
         return q + dt * u, u.copy()
     if case.level == "torque" and case.integrator == "rk4":
@@ -27,6 +39,20 @@ def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
         return q + dt * dq + 0.5 * dt * dt * u, dq + dt * u
     dq_next = dq + dt * u  # semi-implicit (symplectic) Euler
     return q + dt * dq_next, dq_next
+
+
+def integrate_floating(group: Any, case: Any, q, dq, u, dt):
+    """One period on a floating base (module docstring); ``group(q, v, dt) -> q ⊕ v dt``."""
+    if case.level == "velocity":
+        (q_next,) = group(q, u, dt)
+        return q_next.copy(), u.copy()
+    if case.level != "acceleration" or case.integrator == "rk4":  # prepare refuses these
+        raise ValueError(
+            f"floating base: no {case.integrator} integrator at the {case.level} level"
+        )
+    dq_next = dq + dt * u
+    (q_next,) = group(q, dq if case.integrator == "euler" else dq_next, dt)
+    return q_next.copy(), dq_next
 
 
 def rk4_torque(setup: Any, q, dq, tau, dt):

@@ -148,16 +148,18 @@ class ClosedLoop:
         self.setup, self.case, self.log, self.stop = setup, case, log, stop
         self.controller = setup.controller
         self.needs_rows = needs_rows(self.controller)
-        self.nq = model.nq
+        self.nq = model.nv  # the command's size (one number per velocity coordinate)
         self.torque, self.velocity = case.level == "torque", case.level == "velocity"
         self.envelope = Envelope.of(model, case.joint_margin, case.velocity_factor)
-        self.record = RunRecord(case.steps + 1, model.nq, logged_tasks(setup), case.level)
+        self.record = RunRecord(
+            case.steps + 1, model.nq, logged_tasks(setup), case.level, nv=model.nv
+        )
         self.columns = TaskColumns(setup, self.record)
         self.task_parameters = ParameterCache(setup)
         self.pending = list(setup.schedule.events)
         self.shapes = self._shapes()
         self._expanded: dict[Stack, Stack] = {}
-        self.last_command = np.zeros(model.nq)
+        self.last_command = np.zeros(model.nv)
         self.failed = 0
         self.written = 0
         # steps between two writes of the log (fewer when it is served live)
@@ -333,8 +335,7 @@ class ClosedLoop:
     def run(self, progress: bool) -> None:
         """Every step until the end, a stop or a divergence; the log is flushed at the end."""
         case = self.case
-        q = np.array(case.initial_q, dtype=float)
-        dq = np.zeros(self.nq) if case.initial_dq is None else np.array(case.initial_dq, float)
+        q, dq = self.setup.initial()
         bar = Progress(case.name, case.steps, progress and case.steps >= 2000)
         try:
             self.event(0.0, f"start: stack {stack_text(case.schedule[0].stack)}")

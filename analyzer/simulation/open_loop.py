@@ -37,7 +37,7 @@ def hqp_controller(setup: Setup, **overrides: Any) -> Any:
     if case.controller != "hqp":
         raise case.error("controller", "'hqp' (a compiled step needs HQP plans)", case.controller)
     options = {**dict(case.controller_options), **overrides}
-    return HQPController(nq=setup.model.nq, level=case.level, transition=case.transition, **options)
+    return HQPController(nq=setup.model.nv, level=case.level, transition=case.transition, **options)
 
 
 def plan_and_weights(controller: Any, inp: StepInput) -> tuple[Any, np.ndarray]:
@@ -114,8 +114,7 @@ def open_loop(
     """
     controller = hqp_controller(setup, solver=solver, mode="fused")
     case = setup.case
-    q = np.array(case.initial_q, dtype=float)
-    dq = np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
+    q, dq = setup.initial()
     n = case.steps + 1 if steps is None else int(steps)
     found: dict[int, int] = {}
     functions: list[StepFunction] = []
@@ -167,10 +166,10 @@ def schedule_rows(loop: OpenLoop) -> np.ndarray:
 def evaluate_open_loop(
     loop: OpenLoop, *, codegen: bool = False, steps: Sequence[int] | None = None
 ) -> np.ndarray:
-    """The command of the steps ``steps`` (default all) of ``loop``, (len(steps), nq)."""
+    """The command of the steps ``steps`` (default all) of ``loop``, (len(steps), nv)."""
     evaluators = step_evaluators(loop.steps, codegen=codegen)
     steps = range(len(loop.plan)) if steps is None else steps
-    out = np.zeros((len(steps), loop.q.size))
+    out = np.zeros((len(steps), loop.dq.size))  # the command: nv numbers
     for row, k in enumerate(steps):
         out[row] = evaluators[loop.plan[k]](loop.q, loop.dq, loop.params[k], loop.weights[k])[1]
     return out
@@ -219,8 +218,7 @@ def reference_commands(setup: Setup, *, solver: str, times: Sequence[float]) -> 
     """Commands of the per-QP Python reference path at ``times``, state held at q0, dq0."""
     controller = hqp_controller(setup, solver=solver, mode="reference")
     case = setup.case
-    q = np.array(case.initial_q, dtype=float)
-    dq = np.zeros_like(q) if case.initial_dq is None else np.array(case.initial_dq, float)
+    q, dq = setup.initial()
     out = []
     for t in times:
         inp = step_input(setup, t, q, dq)

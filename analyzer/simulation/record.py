@@ -6,7 +6,7 @@ batches, and computes the metrics and figures from :meth:`RunRecord.run_data`, t
 :class:`analyzer.log.RunData` that :func:`analyzer.log.read_run` builds from the file, so
 ``analyzer report run.mcap`` and ``metrics.json`` agree by construction (and by test).
 
-Memory: about 8 (3 nq + 2 + sum over tasks of (3 d + 5)) bytes per step, allocated once
+Memory: about 8 (nq + 2 nv + 2 + sum over tasks of (3 d + 5)) bytes per step, allocated once
 for the whole run (a 7-joint case with three tasks of 6, 1 and 7 numbers: about 650 bytes
 per step), plus two references per step (status text, stack).
 """
@@ -40,21 +40,28 @@ class RunRecord:
 
     Args:
         capacity: the number of steps of the run (``case.steps + 1``).
-        nq: joints.
+        nq: length of q (joints, plus the 7 base coordinates of a floating base).
         tasks: (name, dimension) of every logged task, in log order.
         level: the control level (logged in every state message).
+        nv: length of dq and of the command (default ``nq``: a fixed base).
     """
 
     def __init__(
-        self, capacity: int, nq: int, tasks: Sequence[tuple[str, int]], level: str
+        self,
+        capacity: int,
+        nq: int,
+        tasks: Sequence[tuple[str, int]],
+        level: str,
+        nv: int | None = None,
     ) -> None:
+        nv = nq if nv is None else int(nv)
         self.capacity, self.level = int(capacity), str(level)
         self.k = 0  # steps stored
         self.t = np.full(capacity, np.nan)
         self.ns = [0] * capacity  # log time in ns (Python ints for the writer)
         self.q = np.full((capacity, nq), np.nan)
-        self.dq = np.full((capacity, nq), np.nan)
-        self.command = np.full((capacity, nq), np.nan)
+        self.dq = np.full((capacity, nv), np.nan)
+        self.command = np.full((capacity, nv), np.nan)
         self.step_time_s = np.full(capacity, np.nan)
         self.qp_count = np.zeros(capacity, dtype=int)
         self.found = np.zeros(capacity, dtype=bool)

@@ -46,6 +46,9 @@ class Setup:
         link_poses: q -> the pose (4x4) of every link (log, scene).
         dynamics: the compiled (q, dq) -> (M, h) at the acceleration/torque levels.
         x0: every task's value at the initial state (relative targets start there).
+        q0, dq0: the initial state (nq and nv numbers, :func:`analyzer.case.initial_state`).
+        integrate: the compiled ``(q, v, dt) -> q ⊕ v dt`` of a floating base (the model's
+            ``integrate()``, SE(3) for the base), None on a fixed base (q + v dt there).
     """
 
     case: Case
@@ -57,6 +60,9 @@ class Setup:
     link_poses: Callable[[np.ndarray], Mapping[str, np.ndarray]]
     dynamics: CompiledEvaluator | None
     x0: dict[str, np.ndarray]
+    q0: np.ndarray | None = None
+    dq0: np.ndarray | None = None
+    integrate: CompiledEvaluator | None = None
 
     @property
     def layouts(self) -> tuple[TaskLayout, ...]:
@@ -73,6 +79,11 @@ class Setup:
         """The compiled task Function's evaluator (of the task model)."""
         return self.task_model.evaluator
 
+    def initial(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the initial state (q0: nq numbers, dq0: nv numbers)."""
+        assert self.q0 is not None and self.dq0 is not None, "a Setup built by prepare()"
+        return self.q0.copy(), self.dq0.copy()
+
     def evaluate_tasks(self, q: np.ndarray, dq: np.ndarray, p: np.ndarray) -> TaskOutputs:
         """The compiled task Function at (q, dq) with task parameters p (reused arrays)."""
         return self.task_model.evaluate(q, dq, p)
@@ -84,21 +95,20 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
     Raises:
         CaseError: anything in the case that does not fit the model or the controller.
     """
+    from analyzer.initial import initial_state
     from analyzer.model import RobotModel
     from analyzer.tasks import task_from_table
 
+    check_floating_level(case)
     try:
-        model = RobotModel.from_urdf(case.robot)
+        model = RobotModel.from_urdf(case.robot, floating=case.floating)
     except ModelError as exc:
         raise CaseError(case.file, "robot", f"a valid URDF ({exc})", str(case.robot)) from None
-    if len(case.initial_q) != model.nq:
+    q0, dq0 = initial_state(case, model)
+    joints = q0[model.nq - len(model.joint_names) :]  # the actuated joints (after a base pose)
+    if np.any(joints < model.lower - 1e-12) or np.any(joints > model.upper + 1e-12):
         raise case.error(
-            "initial.q", f"{model.nq} numbers (joints {model.joint_names})", list(case.initial_q)
-        )
-    q0 = np.array(case.initial_q)
-    if np.any(q0 < model.lower - 1e-12) or np.any(q0 > model.upper + 1e-12):
-        raise case.error(
-            "initial.q", "a configuration within the URDF joint limits", list(case.initial_q)
+            "initial.q", "a configuration within the URDF joint limits", [float(x) for x in q0]
         )
 
     tasks = {}
@@ -121,7 +131,7 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
         )
     try:
         controller = cls(
-            nq=model.nq,
+            nq=model.nv,  # the command's size: one number per velocity coordinate
             level=case.level,
             transition=case.transition,
             **dict(case.controller_options),
@@ -160,10 +170,9 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
 
     from analyzer.claims import check_claims
 
-    check_claims(case, tasks, model.nq)
+    check_claims(case, tasks, len(model.joint_names))
     task_model, dynamics = build_task_model(case.level, model, tasks, codegen)
     link_poses = build_link_poses(case, model, codegen)
-    dq0 = np.zeros(model.nq) if case.initial_dq is None else np.array(case.initial_dq)
     p0 = np.concatenate([np.zeros(t.n_params) for t in tasks.values()] or [np.zeros(0)])
     values = task_model.evaluate(q0, dq0, p0).value
     x0 = {lay.name: np.array(values[lay.dims]) for lay in task_model.layouts}
@@ -180,7 +189,43 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
         link_poses=link_poses,
         dynamics=dynamics,
         x0=x0,
+        q0=q0,
+        dq0=dq0,
+        integrate=(
+            CompiledEvaluator(maybe_compile(model.integrate(), codegen)) if model.floating else None
+        ),
     )
+
+
+def check_floating_level(case: Case) -> None:
+    """The levels and integrators a floating base runs at, checked before the model is built.
+
+    The torque level needs the contact forces: the 6 unactuated rows of the dynamics
+    ``M v̇ + h = Sᵀ τ + Σ J_iᵀ f_i`` cannot be met by joint torques alone. The contact
+    formulation plugs in HERE (allow ``"torque"`` when the case declares contacts) and in
+    :func:`analyzer.simulation.integrators.integrate` (forward dynamics with the contact
+    forces). ``rk4`` would need its stages on the group (q ⊕ k dt): refused, not
+    approximated.
+
+    Raises:
+        CaseError: ``level = "torque"`` or ``integrator = "rk4"`` with ``base = "floating"``.
+    """
+    if not case.floating:
+        return
+    if case.level == "torque":
+        raise case.error(
+            "level",
+            'velocity or acceleration with base = "floating" (the torque level needs the '
+            "contact forces of the unactuated base rows; contacts are not supported yet)",
+            case.level,
+        )
+    if case.integrator == "rk4":
+        raise case.error(
+            "integrator",
+            'euler or semi_implicit_euler with base = "floating" (rk4 is not implemented '
+            "on the SE(3) group of the base)",
+            case.integrator,
+        )
 
 
 def build_link_poses(

@@ -15,6 +15,7 @@ from typing import Any
 from analyzer.case_table import CaseTable
 from analyzer.errors import CaseError
 from analyzer.tasks.base import LEVELS, Task, TaskExpressions, check_level
+from analyzer.tasks.com import CenterOfMass
 from analyzer.tasks.contact import Contact
 from analyzer.tasks.frame_orientation import FrameOrientation
 from analyzer.tasks.frame_pose import FramePose
@@ -35,6 +36,7 @@ TASK_TYPES: dict[str, type[Task]] = {
     "joint_limit": JointLimit,
     "obstacle_distance": ObstacleDistance,
     "contact": Contact,
+    "com": CenterOfMass,
 }
 """The case's ``type`` key -> task class."""
 

@@ -59,7 +59,7 @@ class TaskExpressions:
     """Symbolic rows of one task: ``lower <= A u <= upper``.
 
     Attributes:
-        A: (m, nq) Jacobian on the command u.
+        A: (m, nv) Jacobian on the command u (nv = nq on a fixed base).
         lower, upper: (m, 1) bounds (``upper`` may be ``casadi.inf``).
         value: (dim, 1) current task value x (for logging).
         target: (dim, 1) current desired value x_d (for logging).
@@ -204,7 +204,7 @@ class FrameKinematics:
     Attributes:
         position: (3, 1) origin in world coordinates (m).
         rotation: (3, 3) frame-to-world rotation.
-        jacobian: (6, nq) [linear; angular], LOCAL_WORLD_ALIGNED.
+        jacobian: (6, nv) [linear; angular], LOCAL_WORLD_ALIGNED.
         drift: (6, 1) J̇ dq in the same convention, or None at the velocity level.
     """
 
@@ -234,8 +234,21 @@ def frame_name(table: CaseTable, key: str, model: Any) -> str:
     return name
 
 
+def joint_coordinates(model: Any, q: ca.SX, dq: ca.SX, joints: Sequence[int]):
+    """Positions, rates and command rows of the actuated joints ``joints`` (indices into
+    ``model.joint_names``): ``(q_sel, dq_sel, A)`` with A the rows of the identity on u
+    that pick their columns. On a floating base the joints sit after the base pose in q
+    (offset 7) and after the base twist in dq and u (offset 6).
+    """
+    n = len(model.joint_names)
+    qo, vo = q.shape[0] - n, dq.shape[0] - n
+    cols = [vo + j for j in joints]
+    return q[[qo + j for j in joints]], dq[cols], ca.SX.eye(dq.shape[0])[cols, :]
+
+
 def joint_index(table: CaseTable, key: str, value: Any, model: Any) -> int:
-    """A joint given by name or 0-based index, as its index in q.
+    """A joint given by name or 0-based index, as its index among the actuated joints
+    ``model.joint_names`` (its index in q on a fixed base).
 
     Raises:
         CaseError: unknown name or index out of range (the message lists the joints).

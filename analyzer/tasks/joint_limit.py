@@ -66,7 +66,14 @@ from typing import Any
 import casadi as ca
 
 from analyzer.case_table import CaseTable
-from analyzer.tasks.base import Task, TaskExpressions, common_fields, joint_index, tracking_law
+from analyzer.tasks.base import (
+    Task,
+    TaskExpressions,
+    common_fields,
+    joint_coordinates,
+    joint_index,
+    tracking_law,
+)
 from analyzer.tasks.keys import ACCELERATION_LEVELS, TaskKey
 from analyzer.tasks.state_activation import parse_activation
 
@@ -129,7 +136,7 @@ LOOKAHEAD = TaskKey(
 
 @dataclass(frozen=True, kw_only=True)
 class JointLimit(Task):
-    """Joint-limit avoidance of joint ``joint`` (index into q)."""
+    """Joint-limit avoidance of joint ``joint`` (index into ``model.joint_names``)."""
 
     joint: int
     lower: float
@@ -155,9 +162,8 @@ class JointLimit(Task):
 
     def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
         """One row e_jᵀ u with the bounds and the signal of the module docstring."""
-        qj, vj = q[self.joint], dq[self.joint]
+        qj, vj, A = joint_coordinates(model, q, dq, [self.joint])
         signal = qj if level == "velocity" or self.lookahead == 0.0 else qj + self.lookahead * vj
-        A = ca.SX.eye(q.shape[0])[self.joint, :]
         low, high = self.lower + self.buffer, self.upper - self.buffer
 
         def push(border: ca.SX | float) -> ca.SX:

@@ -3,7 +3,10 @@
 Keys: ``joints`` (required: names or 0-based indices, e.g. ``["panda_joint1",
 "panda_joint4"]``), ``target`` (required: a list of that length, ``"initial"`` or a target
 table, e.g. relative). value = q of those joints (rad or m), rows = the matching rows of
-the identity, drift 0; law: :func:`analyzer.tasks.base.tracking_law`.
+the identity, drift 0; law: :func:`analyzer.tasks.base.tracking_law`. Joints are the
+actuated ones (``model.joint_names``): on a floating base their columns sit after the 6
+of the base twist, their values after the 7 of the base pose
+(:func:`analyzer.tasks.base.joint_coordinates`).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from analyzer.tasks.base import (
     Task,
     TaskExpressions,
     common_fields,
+    joint_coordinates,
     joint_index,
     reference_parameters,
     tracking_expressions,
@@ -44,7 +48,7 @@ def joint_target(table: CaseTable, dim: int, default: Any = REQUIRED) -> Target:
 
 @dataclass(frozen=True, kw_only=True)
 class JointPosition(Task):
-    """Positions of the joints ``joints`` (indices into q)."""
+    """Positions of the joints ``joints`` (indices into ``model.joint_names``)."""
 
     joints: tuple[int, ...]
     target: Target
@@ -63,9 +67,9 @@ class JointPosition(Task):
 
     def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
         """Rows e_jᵀ u = law(q_d - q_j)."""
-        sel = list(self.joints)
-        A = ca.SX.eye(q.shape[0])[sel, :]
-        return tracking_expressions(q[sel], A, ca.SX.zeros(len(sel)), p, dq, level, self.gains)
+        value, _, A = joint_coordinates(model, q, dq, self.joints)
+        zero = ca.SX.zeros(len(self.joints))
+        return tracking_expressions(value, A, zero, p, dq, level, self.gains)
 
     def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
         """The target's (x_d, ẋ_d, ẍ_d) at ``t``."""

@@ -96,7 +96,9 @@ class TaskModel:
     Attributes:
         level: the control level (``velocity | acceleration | torque``; M and h are
             outputs at the last two).
-        nq: joints.
+        nq: length of q (joints, plus 7 base coordinates on a floating base).
+        nv: length of dq and of the command u, the columns of A (``nq`` on a fixed base,
+            ``nq - 1`` on a floating one).
         tasks: the case's tasks by name, in case order.
         layouts: where each task's numbers sit in the outputs, in case order.
         split: the tasks split by their singular directions, with their
@@ -109,6 +111,7 @@ class TaskModel:
 
     level: str
     nq: int
+    nv: int
     tasks: Mapping[str, Any]
     layouts: tuple[TaskLayout, ...]
     split: Mapping[str, Any]
@@ -137,8 +140,8 @@ def build_task_model(
     is keyed by the generated C, so two cases (or two runs of one case with another
     duration) with the same expressions share one library.
     """
-    nq = model.nq
-    q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nq)
+    nq, nv = model.nq, int(getattr(model, "nv", model.nq))
+    q, dq = ca.SX.sym("q", nq), ca.SX.sym("dq", nv)
     n_params = sum(t.n_params for t in tasks.values())
     p = ca.SX.sym("p", n_params)
     A, lo, up, val, tgt, err, sig = [], [], [], [], [], [], []
@@ -208,6 +211,7 @@ def build_task_model(
     task_model = TaskModel(
         level=level,
         nq=nq,
+        nv=nv,
         tasks=dict(tasks),
         layouts=tuple(layouts),
         split={n: t.singular for n, t in tasks.items() if getattr(t, "singular", None)},

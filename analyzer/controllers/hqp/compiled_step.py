@@ -124,7 +124,7 @@ class SplitInput:
         """The layout of the split tasks of ``task_model`` (empty without any)."""
         from analyzer.tasks.singular_split import split_sizes
 
-        nq, offset, subs = task_model.nq, 0, []
+        nq, offset, subs = task_model.nv, 0, []
         for lay in task_model.layouts:
             if lay.name in task_model.split:
                 sizes = split_sizes(lay.rows.stop - lay.rows.start)
@@ -198,12 +198,12 @@ class StepFunction:
                 "singular split (the split is computed in numpy, outside CasADi)"
             )
         self.compiled = compiled
-        nq = task_model.nq
+        nq = task_model.nv  # the command's size (columns of A)
         task_fn = tasks if tasks is not None else task_model.function
         n_params = task_fn.size1_in(2)
         weights = tuple(compiled.plan.weights)
         self.layout = StepLayout(nq, n_params, weights, len(compiled.nodes), compiled.tasks)
-        q, dq = ca.MX.sym("q", nq), ca.MX.sym("dq", nq)
+        q, dq = ca.MX.sym("q", task_model.nq), ca.MX.sym("dq", nq)
         p, w = ca.MX.sym("p", n_params), ca.MX.sym("weights", len(weights))
         inputs, input_names = [q, dq, p, w], list(STEP_INPUTS)
         out = task_fn(q, dq, p)
@@ -375,7 +375,7 @@ class CompiledStep:
     def __init__(self, plans: Any, task_model: TaskModel) -> None:
         self.plans = plans
         self.task_model = task_model
-        self.nq = task_model.nq
+        self.nq = task_model.nv  # the command's size
         self._tasks = task_model.evaluator.function
         self.split_input = SplitInput.of(task_model)
         self._steps: dict[Any, tuple[CompiledEvaluator, dict[str, Any]]] = {}

@@ -414,10 +414,10 @@ class HQPController:
         )
         if self.mode != "step" or self._contact_tasks or self.unactuated:
             return
-        if (task_model.level, task_model.nq) != (self.level, self.nq):
+        if (task_model.level, task_model.nv) != (self.level, self.nq):
             raise ValueError(
                 f"bind: expected a task model at the {self.level} level with {self.nq} "
-                f"joints, got {task_model.level} with {task_model.nq}"
+                f"velocity coordinates, got {task_model.level} with {task_model.nv}"
             )
         from analyzer.controllers.hqp.compiled_step import CompiledStep
 
