@@ -344,7 +344,7 @@ def test_solo12_base_ik_feet_fixed_com_reached(solo_run, solo, pin_solo):
 
 
 def test_solo12_base_ik_log(solo_run):
-    from tests.log_helpers import decoded_messages
+    from log_helpers import decoded_messages
 
     run, out = solo_run
     path = out / "solo12_base_ik" / "run.mcap"
