@@ -101,8 +101,9 @@ def _claims_section(
         src = m["case"].get("paper_source", "")
         fig = f"[figure]({name}/command.png)"
         claims = m.get("paper_claims", [])
-        if not claims:
-            cells.append([name, src, "", "", "", "", fig])
+        if not claims:  # a case with no claim of a paper (e.g. beyond the papers' robots)
+            what = f"no claim ({src})" if src else "no paper claim"
+            cells.append([name, what, NONE, NONE, NONE, "**not judged**", fig])
         for c, v in zip(claims, judged[name], strict=True):
             unit = f" {c['unit']}" if c.get("unit") and c.get("measured") is not None else ""
             cells.append(
