@@ -123,7 +123,9 @@ class Run:
         """The run as a pandas DataFrame, one row per step, indexed by ``t``.
 
         Columns: ``q.<joint>``, ``dq.<joint>``, ``command.<joint>`` per joint, named as
-        in the URDF (``q.panda_joint1``; ``q[i]`` for a log without joint names), ``qp_count``,
+        in the URDF (``q.panda_joint1``; ``q[i]`` for a log without joint names), after a
+        floating base's ``q.base_x`` ... ``q.base_qw`` and ``dq.base_vx`` ... ``dq.base_wz``
+        (:data:`BASE_Q`, :data:`BASE_V`), ``qp_count``,
         ``step_time_s``, ``found``, ``status``, ``qp_retries``, and per task ``<task>.value[i]``,
         ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
         ``<task>.residual``, ``<task>.truncated_residual``.
@@ -143,12 +145,7 @@ class Run:
         names = tuple(getattr(d, "joint_names", ()) or ())
         for key in ("q", "dq", "command"):
             arr = getattr(d, key)
-            named = len(names) == arr.shape[1] and len(set(names)) == len(names)
-            labels = (
-                [f"{key}.{n}" for n in names]
-                if named
-                else [f"{key}[{i}]" for i in range(arr.shape[1])]
-            )
+            labels = _state_labels(key, names, arr.shape[1])
             cols.update({label: arr[:, i] for i, label in enumerate(labels)})
         s = self.solver
         cols.update(
@@ -165,6 +162,23 @@ class Run:
             for key in ("activation", "level", "residual", "truncated_residual"):
                 cols[f"{name}.{key}"] = getattr(task, key)
         return pd.DataFrame(cols, index=pd.Index(d.t, name="t"))
+
+
+BASE_Q = ("base_x", "base_y", "base_z", "base_qx", "base_qy", "base_qz", "base_qw")
+"""Names of a floating base's 7 coordinates of q (position, quaternion xyzw)."""
+BASE_V = ("base_vx", "base_vy", "base_vz", "base_wx", "base_wy", "base_wz")
+"""Names of a floating base's 6 coordinates of dq (twist in the base frame)."""
+
+
+def _state_labels(key: str, joints: tuple[str, ...], width: int) -> list[str]:
+    """Column labels of ``key`` (q, dq, command) of ``width`` numbers: ``key.<joint>``,
+    after the base's coordinates on a floating base (7 in q, 6 in dq and a velocity or
+    acceleration command); ``key[i]`` when the log names no joints (or not uniquely)."""
+    if joints and len(set(joints)) == len(joints):
+        for base in ((), BASE_Q if key == "q" else BASE_V):
+            if width == len(base) + len(joints):
+                return [f"{key}.{n}" for n in (*base, *joints)]
+    return [f"{key}[{i}]" for i in range(width)]
 
 
 def run(

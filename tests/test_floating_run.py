@@ -365,3 +365,16 @@ def test_solo12_base_ik_log(solo_run):
     assert len(base) == len(tf) and max(base) > 0.03  # world -> base follows the base
     assert (out / "solo12_base_ik" / "joints.png").is_file()
     assert back.joint_q.shape == (3001, 12) and back.base_position.shape == (3001, 3)
+
+
+def test_dataframe_names_the_base_and_the_joints(solo_run):
+    run, _ = solo_run
+    df = run.to_dataframe()
+    joints = run.data.joint_names
+    q_cols = [c for c in df.columns if c.startswith("q.")]
+    assert q_cols[:7] == ["q.base_x", "q.base_y", "q.base_z"] + [f"q.base_q{a}" for a in "xyzw"]
+    assert q_cols[7:] == [f"q.{j}" for j in joints]
+    dq_cols = [c for c in df.columns if c.startswith("dq.")]
+    assert len(dq_cols) == 18 and dq_cols[6:] == [f"dq.{j}" for j in joints]
+    np.testing.assert_array_equal(df["q.base_z"].to_numpy(), run.q[:, 2])
+    np.testing.assert_array_equal(df[f"dq.{joints[0]}"].to_numpy(), run.dq[:, 6])
