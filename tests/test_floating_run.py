@@ -11,6 +11,7 @@ group path ``q ⊕ v t``, the SRDF posture read by Pinocchio, and the case's own
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from pathlib import Path
 
 import casadi as ca
@@ -24,7 +25,7 @@ from analyzer.errors import CaseError
 from analyzer.initial import initial_state, rpy_quaternion
 from analyzer.model import RobotModel
 from analyzer.model.paths import resolve_robot
-from analyzer.simulation import prepare
+from analyzer.simulation import prepare, run_prepared
 from analyzer.simulation.envelope import Envelope
 from analyzer.simulation.integrators import integrate_floating
 from analyzer.tasks import task_from_table
@@ -378,3 +379,29 @@ def test_dataframe_names_the_base_and_the_joints(solo_run):
     assert len(dq_cols) == 18 and dq_cols[6:] == [f"dq.{j}" for j in joints]
     np.testing.assert_array_equal(df["q.base_z"].to_numpy(), run.q[:, 2])
     np.testing.assert_array_equal(df[f"dq.{joints[0]}"].to_numpy(), run.dq[:, 6])
+
+
+def test_floating_base_at_the_acceleration_level_runs():
+    """Semi-implicit Euler on the group with the floating model's (sparse) M densified."""
+    raw = tomllib.loads(CASE.read_text())
+    raw.update(name="solo12_acc", level="acceleration", duration=0.05)
+    raw["schedule"] = raw["schedule"][:1]  # the first stack only, for 0.05 s
+    for task in raw["tasks"]:
+        task.pop("gain", None)  # acceleration-level gains (kp, kd) by default
+    setup = prepare(parse_case(raw, CASE))
+    res = run_prepared(setup, None, progress=False, figures=False)
+    assert res.steps == 51 and res.failed_steps == 0
+    q = res.run.q
+    assert q.shape == (51, 19) and res.run.dq.shape == (51, 18)
+    np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, atol=1e-12)
+
+
+def test_a_contact_task_is_refused_by_the_run_until_the_loop_feeds_it():
+    """The torque-level HQP solves contacts (tests/test_hqp_contacts.py); a run that would
+    not feed them says so instead of failing every step."""
+    case_file = ROOT / "cases" / "joint_limit_hqp.toml"
+    raw = tomllib.loads(case_file.read_text())
+    raw["tasks"].append({"name": "touch", "type": "contact", "frame": "panda_link8"})
+    raw["schedule"][0]["stack"].insert(0, ["touch"])
+    with pytest.raises(CaseError, match=r"tasks\[\d+\]\.type.*contact.*issue 22"):
+        prepare(parse_case(raw, case_file))

@@ -352,3 +352,40 @@ def test_qpoases_step_cannot_be_exported(tmp_path: Path) -> None:
     with pytest.raises(SolverError, match="qpoases"):
         export.export_step_package(setup, tmp_path / "x", solver="qpoases")
     assert not (tmp_path / "x").exists()
+
+
+def test_the_compiled_step_leaves_a_later_redirect_of_stderr_alone(tmp_path: Path) -> None:
+    """The step's stderr capture restores fd 2 as it was at each call (a redirect made after
+    the first step is not undone by the next one)."""
+    import os
+
+    setup = prepare(load_case("planar_insertion_hqp"))
+    q, dq = setup.initial()
+    bound = setup.controller
+    assert not bound.needs_rows
+    inp = replace(step_input(setup, 0.0, q, dq), parameters=task_parameters(setup, 0.0))
+    assert bound.step(inp).found  # the first step opens the capture
+    target = tmp_path / "stderr.txt"
+    saved = os.dup(2)
+    with open(target, "wb") as f:
+        os.dup2(f.fileno(), 2)
+        try:
+            assert bound.step(inp).found
+            os.write(2, b"written after the step\n")
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+    assert "written after the step" in target.read_text()
+
+
+def test_a_setup_run_twice_starts_from_fresh_plans() -> None:
+    """Each run builds its own compiled step (as each run had its own before): the second
+    run of one Setup flags the same first calls and gives the same commands."""
+    from analyzer.simulation import run_prepared
+
+    setup = prepare(compressed_case("planar_insertion_hqp", 0.5))
+    runs = [run_prepared(setup, None, progress=False, figures=False).run for _ in range(2)]
+    first = [np.flatnonzero(r.first_call) for r in runs]
+    assert first[0].size > 1  # the plans of the event were built during the run
+    np.testing.assert_array_equal(first[0], first[1])
+    np.testing.assert_array_equal(runs[0].command, runs[1].command)

@@ -413,6 +413,9 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
         RunInterrupted: SIGINT or SIGTERM; the record and the log hold every finished
             step, the result of the part that ran is attached.
     """
+    bind = getattr(setup.controller, "bind", None)
+    if bind is not None:  # a fresh compiled step per run: no plan or hot start carried over
+        bind(setup.task_model)
     t_wall = time.perf_counter()
     with (
         native_stdout_filtered(),

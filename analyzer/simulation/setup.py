@@ -157,6 +157,15 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
             f"a controller that handles contact tasks ({sorted(contacts)}): 'hqp'",
             case.controller,
         )
+    if contacts:  # the controller solves them (controllers.hqp.contacts); the loop does not
+        # feed StepInput.contacts nor apply StepResult.torque yet (issue 22, still open)
+        first = next(i for i, t in enumerate(case.tasks) if tasks[t["name"]].contact)
+        raise case.error(
+            f"tasks[{first}].type",
+            "no 'contact' task in a run yet: the torque-level HQP solves contacts, but the run "
+            "loop does not feed them to it yet (issue 22)",
+            case.tasks[first].get("type"),
+        )
     schedule = Schedule(case.schedule)
     for ev in schedule.events:
         kwargs = {"contacts": contacts} if contacts else {}

@@ -194,7 +194,8 @@ def build_task_model(
         dyn = ca.Function(
             "dynamics",
             [q, dq],
-            [model.mass_matrix()(q), model.bias_forces()(q, dq)],
+            # dense for the buffer API (a branched tree's M has structural zeros)
+            [ca.densify(model.mass_matrix()(q)), ca.densify(model.bias_forces()(q, dq))],
             ["q", "dq"],
             ["M", "h"],
         )

@@ -497,12 +497,7 @@ class _Quiet:
 
         self.text = io.StringIO()  # CasADi's messages, written through sys.stderr
         self.file = tempfile.TemporaryFile()  # noqa: SIM115 (closed by the finalizer); fd 2
-        try:
-            self.stderr = os.dup(2)
-        except OSError:
-            self.file.close()
-            raise
-        weakref.finalize(self, _close, self.file, self.stderr)
+        weakref.finalize(self, self.file.close)
 
     def capture(self) -> _Capture:
         """A context: stderr to the buffers; on an error, what was written is dropped,
@@ -518,6 +513,7 @@ class _Capture:
 
     def __enter__(self) -> None:
         quiet = self.quiet
+        self.fd = os.dup(2)  # fd 2 as it is now (a caller may have redirected it since)
         self.stderr = sys.stderr
         self.marks = (quiet.file.tell(), quiet.text.tell())
         sys.stderr = quiet.text
@@ -525,7 +521,8 @@ class _Capture:
 
     def __exit__(self, kind: object, *exc: object) -> None:
         quiet = self.quiet
-        os.dup2(quiet.stderr, 2)
+        os.dup2(self.fd, 2)
+        os.close(self.fd)
         sys.stderr = self.stderr
         written = (quiet.file.tell(), quiet.text.tell()) != self.marks
         if not written:
@@ -539,12 +536,6 @@ class _Capture:
         for buffer, mark in zip((quiet.file, quiet.text), self.marks, strict=True):
             buffer.seek(mark)  # drop the failing conic's dump (or what was passed on)
             buffer.truncate()
-
-
-def _close(file: Any, fd: int) -> None:
-    """Free the buffers of a :class:`_Quiet`."""
-    file.close()
-    os.close(fd)
 
 
 def _last(exc: BaseException) -> str:
