@@ -98,7 +98,8 @@ class Run:
 
     @property
     def command(self) -> np.ndarray:
-        """(K, nv) the applied command: dq (velocity), ddq (acceleration) or tau (N m)."""
+        """(K, nv) the applied command: dq (velocity), ddq (acceleration) or tau (N m);
+        on a floating base at the torque level, (K, n): the actuated joints' tau."""
         return self.data.command
 
     @property
@@ -106,6 +107,14 @@ class Run:
         """Per task name: ``value``, ``target``, ``error`` (K, d), ``activation``,
         ``level``, ``error_norm``, ``residual``, ``truncated_residual`` (K,)."""
         return self.data.tasks
+
+    @property
+    def contacts(self) -> Mapping[str, Any]:
+        """Per contact task (a torque-level run with contacts; empty otherwise): ``force``
+        (K, 3) in world axes (N), ``torque`` (K, 3) of a surface contact (N m) or None,
+        ``active`` (K,) bool, ``activation`` (K,) 1 or 0, ``friction_margin`` (K,) N
+        (:class:`analyzer.log.reader.ContactSeries`)."""
+        return self.data.contacts
 
     @property
     def solver(self) -> SolverSeries:

@@ -1,6 +1,7 @@
 """Floating-base runs (issue 22, second part): case parsing of ``base`` and ``[initial]``,
 the Lie-group integration step, the joint offsets of joint tasks, the ``com`` task, the
-envelope, and the shipped ``solo12_base_ik`` case end to end (record and MCAP).
+envelope, and the shipped ``solo12_base_ik`` case end to end (record and MCAP); the
+torque level with contacts: tests/test_contact_run.py.
 
 References: Pinocchio's free flyer (``pin.integrate``, ``pin.jacobianCenterOfMass``,
 ``pin.centerOfMass`` with a zero acceleration), finite differences of the CoM along the
@@ -396,12 +397,13 @@ def test_floating_base_at_the_acceleration_level_runs():
     np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, atol=1e-12)
 
 
-def test_a_contact_task_is_refused_by_the_run_until_the_loop_feeds_it():
-    """The torque-level HQP solves contacts (tests/test_hqp_contacts.py); a run that would
-    not feed them says so instead of failing every step."""
+def test_a_contact_task_needs_a_controller_that_handles_contacts():
+    """Contacts run with the HQP controller (tests/test_contact_run.py); the others run
+    at the velocity level only, so a contact case is refused by its level there."""
     case_file = ROOT / "cases" / "joint_limit_hqp.toml"
     raw = tomllib.loads(case_file.read_text())
+    raw.update(controller="null_space", transition="abrupt")
     raw["tasks"].append({"name": "touch", "type": "contact", "frame": "panda_link8"})
     raw["schedule"][0]["stack"].insert(0, ["touch"])
-    with pytest.raises(CaseError, match=r"tasks\[\d+\]\.type.*contact.*issue 22"):
+    with pytest.raises(CaseError, match=r"level: expected one of \['velocity'\]"):
         prepare(parse_case(raw, case_file))

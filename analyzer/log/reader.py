@@ -36,13 +36,19 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from analyzer.errors import AnalyzerError
-from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS, TOPICS
+from analyzer.log.contacts import ContactSeries, contact_series
+from analyzer.log.schemas import (
+    CASE_METADATA,
+    ENVIRONMENT_METADATA,
+    LOG_LEVELS,
+    READ_TOPIC_REGISTRY,
+)
 from analyzer.stack import Stack, as_stack
 
 _LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
 RECORD_ERRORS = (McapError, EOFError, struct.error, ValueError, zstandard.ZstdError)
 """What the ``mcap`` readers raise on an incomplete or corrupt record (a truncated file)."""
-READ_TOPICS = ("state", "tasks", "solver", "events")
+READ_TOPICS = ("state", "tasks", "solver", "events", "contacts")
 """The topics :func:`read_run` reads (``/tf`` and ``/scene`` are for Foxglove)."""
 
 
@@ -110,6 +116,9 @@ class RunData:
             written before they were logged); None: not known.
         joint_names: names of the actuated joints in the order of q (the ``joint_names``
             key of the ``analyzer.case`` metadata), empty when the log does not record them.
+        contacts: per contact task, its :class:`ContactSeries` (empty without contacts).
+        dynamics_residual: (K,) ``‖M v̇ + h − Sᵀ τ − Σ Jᵀ f‖∞`` of each step (N, N m) of
+            a run with contacts, else None (:mod:`analyzer.simulation.contact_columns`).
     """
 
     path: Path
@@ -132,6 +141,8 @@ class RunData:
     joint_names: tuple[str, ...] = ()
     first_call: np.ndarray | None = None
     qp_retries: np.ndarray | None = None
+    contacts: dict[str, ContactSeries] = field(default_factory=dict)
+    dynamics_residual: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -163,7 +174,11 @@ class RunData:
 
     @property
     def joint_command(self) -> np.ndarray:
-        """(K, n) the command of the actuated joints (without a floating base's rows)."""
+        """(K, n) the command of the actuated joints (without a floating base's rows; a
+        floating base's torque-level command is the joints' τ already)."""
+        n = len(self.joint_names)
+        if n and self.command.shape[1] == n:
+            return self.command
         return self.command[:, self._offsets[1] :]
 
     @property
@@ -233,7 +248,7 @@ DECODE_ERRORS = (ValueError, DecodeError)
 
 def _indexed(path: Path) -> _Records | None:
     """Read through the summary; None when the file has no usable index."""
-    topics = {TOPICS[k].topic: k for k in READ_TOPICS}
+    topics = {READ_TOPIC_REGISTRY[k].topic: k for k in READ_TOPICS}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[LogDecoders()])
         try:
@@ -255,7 +270,7 @@ def _indexed(path: Path) -> _Records | None:
 
 def _scan(path: Path) -> _Records:
     """Read record by record until the first incomplete one (truncated file)."""
-    topics = {TOPICS[k].topic: k for k in READ_TOPICS}
+    topics = {READ_TOPIC_REGISTRY[k].topic: k for k in READ_TOPICS}
     msgs: dict[str, list[tuple[int, Any]]] = {k: [] for k in READ_TOPICS}
     meta: dict[str, dict[str, str]] = {}
     atts: list[str] = []
@@ -376,6 +391,8 @@ def read_run(path: Path) -> RunData:
     case = {k: decode_metadata_value(v) for k, v in rec.metadata.get(CASE_METADATA, {}).items()}
     events = [_event(ns, m) for ns, m in rec.messages["events"]]
     level = state[0].get("level", "") if state else str(case.get("level", ""))
+    contact_msgs = dict(rec.messages["contacts"])
+    contact_steps = [contact_msgs.get(ns, {}) for ns in times]
     return RunData(
         path=path,
         t=_scalars(s["t"] for s in state),
@@ -397,6 +414,10 @@ def read_run(path: Path) -> RunData:
         complete=rec.complete,
         attachments=tuple(rec.attachments),
         joint_names=logged_joint_names(case),
+        contacts=contact_series(contact_steps) if contact_msgs else {},
+        dynamics_residual=(
+            _scalars(m.get("dynamics_residual") for m in contact_steps) if contact_msgs else None
+        ),
     )
 
 

@@ -14,7 +14,8 @@ Decisions:
 * Numbers that may be non-finite (written as ``null`` by orjson, see
   :mod:`analyzer.log.writer`) are typed ``["number", "null"]``.
 
-:data:`TOPICS` is the registry the writer, the reader and the layout use.
+:data:`TOPICS` is the registry the writer, the reader and the layout use;
+:data:`OPTIONAL_TOPICS` the topics of some runs only (``/analyzer/contacts``).
 """
 
 from __future__ import annotations
@@ -194,6 +195,44 @@ def solver_schema() -> Schema:
     return schema
 
 
+def contacts_schema() -> Schema:
+    """``analyzer.Contacts``: every contact task at one step (runs with contacts only)."""
+    contact = _obj(
+        None,
+        "One contact task at one step",
+        {
+            "name": _str("Contact task name"),
+            "force": _numbers("Contact force [fx, fy, fz] in world axes, N (0 when inactive)"),
+            "torque": _numbers(
+                "Surface contact only: torque about the frame origin, world axes, N m"
+            ),
+            "active": _bool("True when the contact is in the stack at this step"),
+            "activation": {**_NUMBER_OR_NULL, "description": "1 in the stack, 0 out (abrupt)"},
+            "friction_margin": {
+                **_NUMBER_OR_NULL,
+                "description": "mu n.f - |f_t| in N (null when inactive or failed)",
+            },
+        },
+    )
+    contact["required"] = [k for k in contact["properties"] if k != "torque"]
+    return _required(
+        _obj(
+            "analyzer.Contacts",
+            "Contact forces at one control step (torque level with contact tasks)",
+            {
+                "timestamp": time_schema("Simulated time since the start of the run"),
+                "t": _num("Simulated time in s"),
+                "contacts": _array(contact, "Contact tasks in case order"),
+                "dynamics_residual": {
+                    **_NUMBER_OR_NULL,
+                    "description": "|M dv + h - S^T tau - sum J^T f|_inf of the step, N or N m "
+                    "(null at a failed step)",
+                },
+            },
+        )
+    )
+
+
 @dataclass(frozen=True)
 class Topic:
     """One channel of ``run.mcap``.
@@ -239,6 +278,15 @@ TOPICS: dict[str, Topic] = {
     "scene": Topic("/scene", "foxglove.SceneUpdate"),
 }
 """Every topic by short key; the contract with the runner, the reader and the layout."""
+
+OPTIONAL_TOPICS: dict[str, Topic] = {
+    "contacts": _topic("/analyzer/contacts", contacts_schema()),
+}
+"""Topics written only by the runs that have them (``/analyzer/contacts``: a case with
+contact tasks); a file without them reads the same."""
+
+READ_TOPIC_REGISTRY: dict[str, Topic] = {**TOPICS, **OPTIONAL_TOPICS}
+"""Every topic the reader knows, by short key."""
 
 CASE_METADATA = "analyzer.case"
 ENVIRONMENT_METADATA = "analyzer.environment"

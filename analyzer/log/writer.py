@@ -30,6 +30,10 @@ Decisions:
   JSON; a string is stored as is unless it would itself parse as JSON (``"123"``,
   ``"true"``), in which case it is stored JSON-quoted, so the reader's rule "JSON-decode
   when possible" restores every value exactly.
+
+Size: one logger class; its lifecycle, the per-step messages of every topic (the optional
+``/analyzer/contacts`` of runs with contacts included) and the held events share the
+channels and the live pacing, which a split would pass around.
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ import analyzer.log.foxglove as foxglove
 from analyzer.errors import ModelError
 from analyzer.log.live import LiveSession, LiveView
 from analyzer.log.schemas import CASE_METADATA, ENVIRONMENT_METADATA, LOG_LEVELS, TOPICS
+from analyzer.log.schemas import READ_TOPIC_REGISTRY as ALL_TOPICS
 from analyzer.provenance import environment_info
 from analyzer.signals import sigint_deferred
 
@@ -232,7 +237,7 @@ class RunLogger:
     @staticmethod
     def _channel(key: str, context: Any) -> Any:
         """The SDK channel of topic ``key``: typed (protobuf) or JSON with our schema."""
-        topic = TOPICS[key]
+        topic = ALL_TOPICS[key]
         if key in _TYPED_CHANNELS:
             return _TYPED_CHANNELS[key](topic.topic, context=context)
         schema = fg.Schema(
@@ -344,6 +349,9 @@ class RunLogger:
         tf, links, poses = channels["tf"], self._links, self._link_poses
         pace = None if self._live is None else self._live.pace
         tasks = record.task_message_batches(start, stop)
+        contacts = record.contact_message_batches(start, stop)
+        if record.contact_names and "contacts" not in channels:  # first batch: its channel
+            channels["contacts"] = self._channel("contacts", self._context)
         violated = record.violated_levels(start, stop).tolist()
         with self._io(f"the messages of steps {start} to {stop - 1}"):  # once per batch
             for k in range(start, stop):
@@ -370,6 +378,9 @@ class RunLogger:
                     violated[k - start],
                 ):
                     channels[key].log(dumps(msg, option=opt), log_time=ns)
+                if record.contact_names:
+                    msg = {"timestamp": time_msg(ns), "t": float(record.t[k]), **next(contacts)}
+                    channels["contacts"].log(dumps(msg, option=opt), log_time=ns)
                 if self._tf_due(ns):
                     tf.log(foxglove.frame_transforms(ns, poses(record.q[k]), links), log_time=ns)
         self.steps += stop - start

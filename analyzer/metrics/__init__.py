@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from analyzer.metrics.contacts import contact_metrics
 from analyzer.metrics.continuity import (
     MARGIN_S,
     EventWindow,
@@ -44,7 +45,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
     in_event = schedule_in_progress(t, events)
     timing = timing_metrics(run.step_time_s, run.qp_count, getattr(run, "first_call", None))
     timing["transition"] = transition_timing(t, run.step_time_s, windows)
-    return {
+    metrics = {
         "name": run.name,
         "control_level": run.control_level,
         "steps": int(run.steps),
@@ -57,6 +58,10 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         "timing": timing,
         "schedule_events": schedule_qp_counts(t, run.qp_count, events),
     }
+    contacts = contact_metrics(run)
+    if contacts is not None:  # runs with contact tasks only
+        metrics["contacts"] = contacts
+    return metrics
 
 
 __all__ = [
@@ -64,6 +69,7 @@ __all__ = [
     "EventWindow",
     "command_jumps",
     "compute_metrics",
+    "contact_metrics",
     "continuity_metrics",
     "continuity_order",
     "event_windows",

@@ -26,6 +26,13 @@ the command applied instead is one of:
     command, but at the acceleration and torque levels it can drive the robot (see above).
 ``"stop"``
     The run ends at the failed step (the step is recorded with the ``"brake"`` command).
+
+Torque level with contact tasks (:func:`contact_fallback`; the plant follows v̇, not τ):
+``"brake"`` applies ``v̇ = −k_b v`` on all nv coordinates and logs
+``τ = (M v̇ + h)_actuated``, the actuated rows, i.e. the braking torque the joints would
+need with zero contact forces; the step has no solved forces (logged as null, and so is
+its dynamics residual: :mod:`analyzer.simulation.contact_columns`). ``"hold"`` holds the
+last good (v̇, τ) pair (before any good step v̇ = 0, τ = h_actuated).
 """
 
 from __future__ import annotations
@@ -65,3 +72,20 @@ def fallback_command(
         return u, command
     u = np.zeros_like(dq) if level == "velocity" else -BRAKE_RATE * np.asarray(dq, dtype=float)
     return u, (M @ u + h if torque else u)
+
+
+def contact_fallback(
+    policy: str,
+    dq: np.ndarray,
+    last_u: np.ndarray,
+    last_command: np.ndarray,
+    M: np.ndarray,
+    h: np.ndarray,
+    actuated: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(v̇, τ)`` of a failed torque-level step with contacts (module docstring);
+    ``actuated``: the number of actuated joints (the last rows of M, h)."""
+    if policy == "hold":
+        return np.array(last_u, dtype=float), np.array(last_command, dtype=float)
+    u = -BRAKE_RATE * np.asarray(dq, dtype=float)
+    return u, (M @ u + h)[len(u) - actuated :]

@@ -4,9 +4,19 @@ Fixed base: vector-space updates (``q + dq dt``). Floating base (``setup.integra
 model's compiled ``integrate()``): the configuration moves on the Lie group, ``q ⊕ v dt``
 (SE(3) exponential of the base's LOCAL twist, joints added), the velocity in the tangent
 space: velocity level ``q ← q ⊕ u dt``; acceleration level, semi-implicit Euler
-``v ← v + v̇ dt, q ← q ⊕ v dt`` (``euler``: ``q ← q ⊕ v dt`` with the old v). ``rk4`` and
-the torque level are refused on a floating base
-(:func:`analyzer.simulation.setup.check_floating_level`).
+``v ← v + v̇ dt, q ← q ⊕ v dt`` (``euler``: ``q ← q ⊕ v dt`` with the old v). ``rk4`` is
+refused on a floating base (:func:`analyzer.simulation.setup.check_floating_level`).
+
+Torque level with contact tasks (fixed or floating base; ``setup.contacts``): the plant
+follows the controller's v̇ (``u``, nv numbers) as at the acceleration level, NOT a
+forward dynamics of the logged τ. A decision: the QP's (v̇, τ, f) satisfies the whole
+dynamics ``M v̇ + h = Sᵀ τ + Σ J_iᵀ f_i`` (its contact level, to the solver's accuracy:
+the run logs the residual, ``/analyzer/contacts``), so integrating v̇ is integrating
+that dynamics with the contacts perfectly rigid (the feet accelerate as the contact rows
+ask, no compliance, no impact, no slip unless the QP's forces leave the friction cone,
+which its rows forbid). ``rk4`` is refused with contacts
+(:func:`analyzer.simulation.setup.prepare`). Without contact tasks a fixed-base torque
+run integrates the forward dynamics ``v̇ = M⁻¹ (τ − h)`` of the logged τ.
 """
 
 from __future__ import annotations
@@ -28,9 +38,10 @@ def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
         return integrate_floating(group, case, q, dq, u, dt)
     if case.level == "velocity":
         return q + dt * u, u.copy()
-    if case.level == "torque" and case.integrator == "rk4":
+    rigid = case.level == "torque" and bool(getattr(setup, "contacts", ()))
+    if case.level == "torque" and case.integrator == "rk4" and not rigid:
         return rk4_torque(setup, q, dq, cmd, dt)
-    if case.level == "torque":
+    if case.level == "torque" and not rigid:
         M, h = setup.dynamics(q, dq) if dynamics is None else dynamics
         u = np.linalg.solve(M, cmd - h)  # forward dynamics with the symbolic M, h
     if case.integrator == "euler":
@@ -42,11 +53,12 @@ def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
 
 
 def integrate_floating(group: Any, case: Any, q, dq, u, dt):
-    """One period on a floating base (module docstring); ``group(q, v, dt) -> q ⊕ v dt``."""
+    """One period on a floating base (module docstring); ``group(q, v, dt) -> q ⊕ v dt``;
+    at the acceleration and torque (contacts) levels ``u`` is v̇."""
     if case.level == "velocity":
         (q_next,) = group(q, u, dt)
         return q_next.copy(), u.copy()
-    if case.level != "acceleration" or case.integrator == "rk4":  # prepare refuses these
+    if case.level not in ("acceleration", "torque") or case.integrator == "rk4":  # refused
         raise ValueError(
             f"floating base: no {case.integrator} integrator at the {case.level} level"
         )

@@ -39,6 +39,16 @@ fallback (:meth:`~ClosedLoop.command`), the record (:meth:`~ClosedLoop.record`, 
 and events in :meth:`~ClosedLoop.conclude`), the integrator and the envelope
 (:meth:`~ClosedLoop.advance`).
 
+Contacts (a torque-level case with ``contact`` tasks, fixed or floating base): the
+controller gets the rows and ``StepInput.contacts`` (:func:`analyzer.tasks.model.
+contact_rows`; the HQP binds no compiled step then), its ``StepResult.torque`` is the
+logged command (the actuated joints' τ) while u, its v̇, drives the plant
+(:mod:`analyzer.simulation.integrators`), and each step's forces, activity and dynamics
+residual go to the record (:mod:`analyzer.simulation.contact_columns`).
+
+Size: the stages are the methods of one class, each short; the contact parts sit in the
+stages they belong to (rows in, τ out, the record), so the module is over 450 lines.
+
 Stops: SIGINT and SIGTERM end the loop after the current step; the run is recorded up to
 there, an ERROR event names the signal and the time, the log is finished (indexed), and
 :class:`RunInterrupted` is raised for the caller (the CLI exits with 128 + the signal).
@@ -59,8 +69,9 @@ from analyzer.controllers.base import TaskRows, TaskShape
 from analyzer.errors import AnalyzerError, RunInterrupted
 from analyzer.log.reader import LoggedEvent, decode_metadata_value
 from analyzer.schedule import TIME_TOLERANCE, StackState
+from analyzer.simulation.contact_columns import ContactColumns
 from analyzer.simulation.envelope import DIVERGED, Envelope
-from analyzer.simulation.fallback import fallback_command
+from analyzer.simulation.fallback import contact_fallback, fallback_command
 from analyzer.simulation.integrators import integrate
 from analyzer.simulation.metadata import case_metadata, run_environment
 from analyzer.simulation.native_output import native_stdout_filtered
@@ -72,7 +83,13 @@ from analyzer.simulation.signals import stop_requests
 from analyzer.simulation.task_columns import StepTasks, TaskColumns, logged_tasks
 from analyzer.stack import Stack, stack_text
 from analyzer.tasks import task_notes
-from analyzer.tasks.model import TaskOutputs, singular_splits, state_activations, task_rows
+from analyzer.tasks.model import (
+    TaskOutputs,
+    contact_rows,
+    singular_splits,
+    state_activations,
+    task_rows,
+)
 from analyzer.tasks.singular_split import expand_stack, sub_tasks
 
 LOG_BATCH = 512
@@ -90,6 +107,7 @@ class Solved(NamedTuple):
         activation: the state-driven activations the controller got, by task.
         time_s: the call's wall time in s (``perf_counter_ns``), the controller alone.
         plans_before: plans built before the call (a call that builds one is a first call).
+        contacts: the step's ContactRows by contact task (a case with contacts), else None.
     """
 
     result: StepResult
@@ -98,6 +116,7 @@ class Solved(NamedTuple):
     activation: dict[str, float]
     time_s: float
     plans_before: int
+    contacts: Mapping[str, Any] | None = None
 
 
 def _non_finite_task(
@@ -148,18 +167,30 @@ class ClosedLoop:
         self.setup, self.case, self.log, self.stop = setup, case, log, stop
         self.controller = setup.controller
         self.needs_rows = needs_rows(self.controller)
-        self.nq = model.nv  # the command's size (one number per velocity coordinate)
+        self.nq = model.nv  # the controller's u: one number per velocity coordinate
         self.torque, self.velocity = case.level == "torque", case.level == "velocity"
+        # the logged command: nv numbers, the actuated joints' τ at the torque level
+        self.nu = len(model.joint_names) if self.torque and model.floating else model.nv
+        self.contacts = tuple(getattr(setup, "contacts", ()))
         self.envelope = Envelope.of(model, case.joint_margin, case.velocity_factor)
+        dims = {lay.name: lay.rows.stop - lay.rows.start for lay in setup.layouts}
         self.record = RunRecord(
-            case.steps + 1, model.nq, logged_tasks(setup), case.level, nv=model.nv
+            case.steps + 1,
+            model.nq,
+            logged_tasks(setup),
+            case.level,
+            nv=model.nv,
+            nu=self.nu,
+            contacts=[(name, dims[name]) for name in self.contacts],
         )
         self.columns = TaskColumns(setup, self.record)
+        self.contact_columns = ContactColumns(self.record)
         self.task_parameters = ParameterCache(setup)
         self.pending = list(setup.schedule.events)
         self.shapes = self._shapes()
         self._expanded: dict[Stack, Stack] = {}
-        self.last_command = np.zeros(model.nv)
+        self.last_command = np.zeros(self.nu)
+        self.last_u = np.zeros(model.nv)  # the last good v̇ (hold, with contacts)
         self.failed = 0
         self.written = 0
         # steps between two writes of the log (fewer when it is served live)
@@ -240,6 +271,7 @@ class ClosedLoop:
             if bad:  # never hand NaN to a solver: the step fails, the fallback applies
                 failed = StepResult(command=np.full(self.nq, np.nan), found=False, status=bad)
                 return Solved(failed, rows, None, activation, 0.0, plans_built(self.controller))
+        contacts = contact_rows(task_model, out.A, out.lower) if self.contacts else {}
         inp = StepInput(
             t=t,
             q=q.copy(),
@@ -252,6 +284,7 @@ class ClosedLoop:
             mass_matrix=None if out.M is None else out.M.copy(),
             bias=None if out.h is None else out.h.copy(),
             parameters=parameters,
+            contacts=contacts,
         )
         before = plans_built(self.controller)
         t0 = time.perf_counter_ns()
@@ -260,24 +293,38 @@ class ClosedLoop:
         except (AnalyzerError, ValueError, np.linalg.LinAlgError) as exc:
             result = StepResult(np.full(self.nq, np.nan), found=False, status=str(exc))
         elapsed = (time.perf_counter_ns() - t0) * 1e-9
-        return Solved(result, rows, splits, activation, elapsed, before)
+        return Solved(result, rows, splits, activation, elapsed, before, contacts or None)
 
     def command(self, res: StepResult, out: TaskOutputs, dq: np.ndarray):
         """Stage 3: (u, command, ok): the controller's, or the fallback's of a failed step
-        (:mod:`analyzer.simulation.fallback`)."""
+        (:mod:`analyzer.simulation.fallback`).
+
+        A result with a ``torque`` (contacts, a floating base) logs that τ (the actuated
+        joints) while u stays its v̇ (nv), which the plant follows
+        (:mod:`analyzer.simulation.integrators`); else the torque level logs M u + h."""
         u = np.asarray(res.command, dtype=float)
         ok = bool(res.found) and u.shape == (self.nq,) and bool(np.isfinite(u).all())
+        tau = None if res.torque is None else np.asarray(res.torque, dtype=float)
+        if tau is not None:
+            ok = ok and tau.shape == (self.nu,) and bool(np.isfinite(tau).all())
         if ok:
-            cmd = out.M @ u + out.h if self.torque else u
-            self.last_command = cmd
+            cmd = tau if tau is not None else (out.M @ u + out.h if self.torque else u)
+            self.last_command, self.last_u = cmd, u
             return u, cmd, True
+        if self.contacts and self.torque:
+            u, cmd = contact_fallback(
+                self.case.on_failure, dq, self.last_u, self.last_command, out.M, out.h, self.nu
+            )
+            return u, cmd, False
         u, cmd = fallback_command(
             self.case.on_failure, self.case.level, dq, self.last_command, out.M, out.h
         )
         return u, cmd, False
 
-    def record_step(self, k, t, q, dq, state, stacks, out, solved: Solved, u, cmd) -> None:
-        """Stage 4: step k's state, command and task columns in the record."""
+    def record_step(
+        self, k, t, q, dq, state, stacks, out, solved: Solved, u, cmd, ok: bool = True
+    ) -> None:
+        """Stage 4: step k's state, command, task and contact columns in the record."""
         from analyzer.log.writer import to_ns
 
         self.record.store_step(k, t, to_ns(t), q, dq, cmd, state.new)
@@ -285,6 +332,10 @@ class ClosedLoop:
             state, stacks, out, solved.rows, solved.splits, solved.activation, u, solved.result
         )
         self.columns.store(k, step)
+        if self.contacts:
+            forces = solved.result.forces if ok else None
+            rows = solved.contacts or {}
+            self.contact_columns.store(k, rows, forces, stacks, out.M, out.h, u, cmd)
 
     def conclude(self, k: int, t: float, solved: Solved, ok: bool) -> bool:
         """Flag and count step k (stored already), log its retries and failure; True when
@@ -346,12 +397,12 @@ class ClosedLoop:
                 state = self.setup.schedule.state(t)
                 self.announce(t)
                 p, out = self.evaluate(t, q, dq)
-                if k == 0 and self.torque:
-                    self.last_command = out.h.copy()  # before any good step: u = 0 (τ = h)
+                if k == 0 and self.torque:  # before any good step: u = 0 (τ = h)
+                    self.last_command = out.h[len(out.h) - self.nu :].copy()
                 stacks = (self.expand(state.old), self.expand(state.new))
                 solved = self.solve(t, q, dq, p, out, state, stacks)
                 u, cmd, ok = self.command(solved.result, out, dq)
-                self.record_step(k, t, q, dq, state, stacks, out, solved, u, cmd)
+                self.record_step(k, t, q, dq, state, stacks, out, solved, u, cmd, ok)
                 if self.conclude(k, t, solved, ok) or k == case.steps:
                     break
                 advanced = self.advance(t, q, dq, u, cmd, out)

@@ -13,6 +13,7 @@ per step), plus two references per step (status text, stack).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from analyzer.log.contacts import ContactSeries
 from analyzer.log.reader import LoggedEvent, RunData, TaskSeries, logged_joint_names
 from analyzer.metrics.violation import violated_levels
 from analyzer.stack import Stack
@@ -43,7 +45,11 @@ class RunRecord:
         nq: length of q (joints, plus the 7 base coordinates of a floating base).
         tasks: (name, dimension) of every logged task, in log order.
         level: the control level (logged in every state message).
-        nv: length of dq and of the command (default ``nq``: a fixed base).
+        nv: length of dq (default ``nq``: a fixed base).
+        nu: length of the logged command (default ``nv``; the actuated joints' τ at the
+            torque level on a floating base).
+        contacts: (name, 3 or 6) of every contact task, case order: force columns
+            (:mod:`analyzer.simulation.contact_columns`, ``/analyzer/contacts``).
     """
 
     def __init__(
@@ -53,15 +59,18 @@ class RunRecord:
         tasks: Sequence[tuple[str, int]],
         level: str,
         nv: int | None = None,
+        nu: int | None = None,
+        contacts: Sequence[tuple[str, int]] = (),
     ) -> None:
         nv = nq if nv is None else int(nv)
+        nu = nv if nu is None else int(nu)
         self.capacity, self.level = int(capacity), str(level)
         self.k = 0  # steps stored
         self.t = np.full(capacity, np.nan)
         self.ns = [0] * capacity  # log time in ns (Python ints for the writer)
         self.q = np.full((capacity, nq), np.nan)
         self.dq = np.full((capacity, nv), np.nan)
-        self.command = np.full((capacity, nv), np.nan)
+        self.command = np.full((capacity, nu), np.nan)
         self.step_time_s = np.full(capacity, np.nan)
         self.qp_count = np.zeros(capacity, dtype=int)
         self.found = np.zeros(capacity, dtype=bool)
@@ -98,6 +107,15 @@ class RunRecord:
             )
             for i, (name, d) in enumerate(zip(self.names, self.dims, strict=True))
         }
+        self.contact_names = tuple(n for n, _ in contacts)
+        ends = np.cumsum([0, *(d for _, d in contacts)])
+        self.contact_dims = tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
+        nc = len(self.contact_names)
+        self.forces = np.full((capacity, int(ends[-1])), np.nan)
+        self.contact_active = np.zeros((capacity, nc), dtype=bool)
+        self.contact_activation = np.full((capacity, nc), np.nan)
+        self.friction_margin = np.full((capacity, nc), np.nan)
+        self.dynamics_residual = np.full(capacity, np.nan)
         self.events: list[LoggedEvent] = []
         self._stack_lists: dict[Stack, list[list[str]]] = {}
 
@@ -189,6 +207,38 @@ class RunRecord:
                 for i, (name, d) in named
             ]
 
+    def contact_message_batches(self, start: int, stop: int) -> Iterator[dict[str, Any]]:
+        """The ``/analyzer/contacts`` message bodies (without timestamp and t) of the steps
+        ``start .. stop - 1`` (nothing for a run without contacts)."""
+        if not self.contact_names:
+            return
+        for k in range(start, stop):
+            entries = []
+            for i, (name, d) in enumerate(zip(self.contact_names, self.contact_dims, strict=True)):
+                f = self.forces[k, d].tolist()
+                entry: dict[str, Any] = {"name": name, "force": f[:3]}
+                if len(f) == 6:
+                    entry["torque"] = f[3:]
+                entry["active"] = bool(self.contact_active[k, i])
+                entry["activation"] = float(self.contact_activation[k, i])
+                entry["friction_margin"] = float(self.friction_margin[k, i])
+                entries.append(entry)
+            yield {"contacts": entries, "dynamics_residual": float(self.dynamics_residual[k])}
+
+    def contact_series(self, k: int) -> dict[str, ContactSeries]:
+        """The first ``k`` steps of every contact's columns, by name (views)."""
+        out = {}
+        for i, (name, d) in enumerate(zip(self.contact_names, self.contact_dims, strict=True)):
+            f = self.forces[:k, d]
+            out[name] = ContactSeries(
+                f[:, :3],
+                f[:, 3:] if f.shape[1] == 6 else None,
+                self.contact_active[:k, i],
+                self.contact_activation[:k, i],
+                self.friction_margin[:k, i],
+            )
+        return out
+
     def run_data(
         self,
         path: Path,
@@ -228,4 +278,6 @@ class RunRecord:
             complete=complete,
             attachments=tuple(attachments),
             joint_names=logged_joint_names(case),  # as the reader names them
+            contacts=self.contact_series(k),
+            dynamics_residual=self.dynamics_residual[:k] if self.contact_names else None,
         )

@@ -25,7 +25,14 @@ from analyzer.controllers import CONTROLLERS, StepInput, controller_class
 from analyzer.errors import CaseError, ModelError
 from analyzer.schedule import Schedule
 from analyzer.stack import Stack
-from analyzer.tasks.model import TaskLayout, TaskModel, TaskOutputs, build_task_model, task_rows
+from analyzer.tasks.model import (
+    TaskLayout,
+    TaskModel,
+    TaskOutputs,
+    build_task_model,
+    contact_rows,
+    task_rows,
+)
 from analyzer.tasks.singular_split import expand_stack
 
 if TYPE_CHECKING:
@@ -73,6 +80,11 @@ class Setup:
     def split(self) -> Mapping[str, Any]:
         """The tasks the task model splits by their singular directions."""
         return self.task_model.split
+
+    @property
+    def contacts(self) -> tuple[str, ...]:
+        """The case's contact tasks, in case order (empty without contacts)."""
+        return tuple(lay.name for lay in self.task_model.layouts if lay.contact)
 
     @property
     def task_eval(self) -> CompiledEvaluator:
@@ -129,11 +141,22 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
             f"one of {sorted(cls.transitions)} for controller {case.controller!r}",
             case.transition,
         )
+    contacts = frozenset(name for name, task in tasks.items() if task.contact)
+    if contacts and not getattr(cls, "supports_contacts", False):
+        raise case.error(
+            "controller",
+            f"a controller that handles contact tasks ({sorted(contacts)}): 'hqp'",
+            case.controller,
+        )
+    # the torque level with contacts solves x = [v̇; f] with the base unactuated
+    # (controllers.hqp.contacts): a floating model says so from the construction on
+    floating = {"floating": True} if model.floating and case.level == "torque" else {}
     try:
         controller = cls(
             nq=model.nv,  # the command's size: one number per velocity coordinate
             level=case.level,
             transition=case.transition,
+            **floating,
             **dict(case.controller_options),
         )
     except (TypeError, ValueError) as exc:
@@ -150,21 +173,12 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
                     f"an equality task (controller {case.controller!r} takes equality tasks only)",
                     table.get("type"),
                 )
-    contacts = frozenset(name for name, task in tasks.items() if task.contact)
-    if contacts and not getattr(cls, "supports_contacts", False):
+    if contacts and case.integrator == "rk4":  # the plant follows the QP's v̇ (loop)
         raise case.error(
-            "controller",
-            f"a controller that handles contact tasks ({sorted(contacts)}): 'hqp'",
-            case.controller,
-        )
-    if contacts:  # the controller solves them (controllers.hqp.contacts); the loop does not
-        # feed StepInput.contacts nor apply StepResult.torque yet (issue 22, still open)
-        first = next(i for i, t in enumerate(case.tasks) if tasks[t["name"]].contact)
-        raise case.error(
-            f"tasks[{first}].type",
-            "no 'contact' task in a run yet: the torque-level HQP solves contacts, but the run "
-            "loop does not feed them to it yet (issue 22)",
-            case.tasks[first].get("type"),
+            "integrator",
+            "euler or semi_implicit_euler with contact tasks (the plant follows the "
+            "controller's v̇, integrated once per period)",
+            case.integrator,
         )
     schedule = Schedule(case.schedule)
     for ev in schedule.events:
@@ -210,22 +224,23 @@ def check_floating_level(case: Case) -> None:
     """The levels and integrators a floating base runs at, checked before the model is built.
 
     The torque level needs the contact forces: the 6 unactuated rows of the dynamics
-    ``M v̇ + h = Sᵀ τ + Σ J_iᵀ f_i`` cannot be met by joint torques alone. The contact
-    formulation plugs in HERE (allow ``"torque"`` when the case declares contacts) and in
-    :func:`analyzer.simulation.integrators.integrate` (forward dynamics with the contact
-    forces). ``rk4`` would need its stages on the group (q ⊕ k dt): refused, not
-    approximated.
+    ``M v̇ + h = Sᵀ τ + Σ J_iᵀ f_i`` cannot be met by joint torques alone, so it runs on a
+    floating base only when the case has a ``contact`` task (the HQP solves x = [v̇; f],
+    :mod:`analyzer.controllers.hqp.contacts`; the plant follows its v̇,
+    :mod:`analyzer.simulation.integrators`). ``rk4`` would need its stages on the group
+    (q ⊕ k dt): refused, not approximated.
 
     Raises:
-        CaseError: ``level = "torque"`` or ``integrator = "rk4"`` with ``base = "floating"``.
+        CaseError: ``level = "torque"`` without a contact task, or ``integrator = "rk4"``,
+            with ``base = "floating"``.
     """
     if not case.floating:
         return
-    if case.level == "torque":
+    if case.level == "torque" and not any(t.get("type") == "contact" for t in case.tasks):
         raise case.error(
             "level",
-            'velocity or acceleration with base = "floating" (the torque level needs the '
-            "contact forces of the unactuated base rows; contacts are not supported yet)",
+            'velocity or acceleration with base = "floating" and no contact task (the '
+            "torque level needs the contact forces of the unactuated base rows)",
             case.level,
         )
     if case.integrator == "rk4":
@@ -328,4 +343,5 @@ def step_input(
         activation=activation,
         mass_matrix=None if out.M is None else out.M.copy(),
         bias=None if out.h is None else out.h.copy(),
+        contacts=contact_rows(setup.task_model, out.A, out.lower),
     )

@@ -1,0 +1,241 @@
+"""Torque-level runs with contact tasks (issue 22): the shipped ``solo12_stand`` case end
+to end (forces, whole-body dynamics, feet, log, metrics), a fixed-base contact run, the
+fallback of a failed contact step and the refusals that remain.
+
+References: Pinocchio (``pin.rnea`` for M v̇ + h, LOCAL_WORLD_ALIGNED frame Jacobians,
+``pin.computeCentroidalMomentumTimeVariation``: Σ f + m g = dḣ_G.linear and
+Σ (p_i − c) × f_i = dḣ_G.angular), the robot's total mass, and hand-computed friction
+margins. v̇ of a step is recomputed from the logged velocities: the plant's semi-implicit
+Euler gives v_{k+1} = v_k + v̇_k dt exactly.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import analyzer
+from analyzer.case import parse_case
+from analyzer.errors import CaseError
+from analyzer.log.schemas import OPTIONAL_TOPICS
+from analyzer.model.paths import resolve_robot
+from analyzer.simulation import prepare, run_prepared
+from analyzer.simulation.contact_columns import dynamics_residual, friction_margin
+from analyzer.simulation.fallback import BRAKE_RATE, contact_fallback
+
+ROOT = Path(__file__).resolve().parents[1]
+CASE = ROOT / "cases" / "solo12_stand.toml"
+FEET = {"contact_fl": "FL_FOOT", "contact_fr": "FR_FOOT", "contact_hl": "HL_FOOT"}
+FEET["contact_hr"] = "HR_FOOT"
+STEPS = 1001
+
+
+@pytest.fixture(scope="module")
+def pin_solo():
+    path = resolve_robot("example-robot-data:solo12", None)
+    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    return model, model.createData()
+
+
+@pytest.fixture(scope="module")
+def stand(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stand")
+    return analyzer.run(CASE, out, figures=False), out / "solo12_stand" / "run.mcap"
+
+
+def accelerations(run) -> np.ndarray:
+    """(K - 1, nv) v̇ of each step but the last, from the logged velocities."""
+    return np.diff(run.dq, axis=0) / run.data.case["dt"]
+
+
+def test_stand_no_failure_feet_fixed_command_width(stand, pin_solo):
+    run, _ = stand
+    model, data = pin_solo
+    assert run.solver.found.all() and run.q.shape == (STEPS, 19)
+    assert run.command.shape == (STEPS, 12)  # the actuated joints' τ, not nv
+    start = None
+    for qk in run.q[::10]:
+        pin.framesForwardKinematics(model, data, qk)
+        feet = np.array([data.oMf[model.getFrameId(f)].translation for f in FEET.values()])
+        start = feet if start is None else start
+        assert np.abs(feet - start).max() < 1e-6
+
+
+def test_stand_forces_carry_the_weight(stand, pin_solo):
+    """Σ f = m g and the centroidal identities of Pinocchio at every step; each foot
+    carries a quarter of the weight (the stance is symmetric up to the CoM's offset)."""
+    run, _ = stand
+    model, data = pin_solo
+    mass = pin.computeTotalMass(model)
+    weight = mass * 9.81
+    forces = np.stack([run.contacts[name].force for name in FEET], axis=1)  # (K, 4, 3)
+    total = forces.sum(axis=1)
+    np.testing.assert_allclose(total, np.tile([0.0, 0.0, weight], (STEPS, 1)), atol=1e-6)
+    np.testing.assert_allclose(forces[:, :, 2], weight / 4, atol=1e-5)  # 6.131 N
+    a = accelerations(run)
+    for k in range(0, STEPS - 1, 50):
+        q, v = run.q[k], run.dq[k]
+        pin.computeCentroidalMomentumTimeVariation(model, data, q, v, a[k])
+        pin.framesForwardKinematics(model, data, q)
+        c = pin.centerOfMass(model, data, q)
+        feet = [data.oMf[model.getFrameId(f)].translation for f in FEET.values()]
+        np.testing.assert_allclose(
+            total[k] + mass * model.gravity.linear, data.dhg.linear, atol=1e-6
+        )
+        moment = sum(np.cross(p - c, f) for p, f in zip(feet, forces[k], strict=True))
+        np.testing.assert_allclose(moment, data.dhg.angular, atol=1e-6)
+    for name in FEET:
+        c = run.contacts[name]
+        assert c.active.all() and (c.activation == 1.0).all() and c.torque is None
+        assert np.all(c.friction_margin > 0.0)  # strictly inside the cone
+
+
+def test_stand_dynamics_residual_with_rnea(stand, pin_solo):
+    """M v̇ + h − Sᵀτ − Σ Jᵀ f recomputed by Pinocchio from the logged q, dq, τ, f: at most
+    1e-9 of the largest generalized force (qpOASES's accuracy on the cold first step),
+    and the logged residual (the loop's model functions) agrees with it."""
+    run, _ = stand
+    model, data = pin_solo
+    a = accelerations(run)
+    worst = np.zeros(STEPS - 1)
+    for k in range(STEPS - 1):
+        q, v = run.q[k], run.dq[k]
+        rnea = pin.rnea(model, data, q, v, a[k]).copy()
+        r = rnea.copy()
+        r[6:] -= run.command[k]
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        for name, frame in FEET.items():
+            J = pin.getFrameJacobian(model, data, model.getFrameId(frame), pin.LOCAL_WORLD_ALIGNED)
+            r -= J[:3].T @ run.contacts[name].force[k]
+        worst[k] = np.abs(r).max()
+        assert worst[k] <= 1e-9 * np.abs(rnea).max(), k
+    np.testing.assert_allclose(run.data.dynamics_residual[:-1], worst, rtol=0, atol=1e-11)
+    assert run.metrics["contacts"]["dynamics_residual_max"] == pytest.approx(
+        run.data.dynamics_residual.max(), rel=0, abs=0
+    )
+
+
+def test_stand_log_and_metrics_read_back(stand):
+    from log_helpers import decoded_messages
+
+    run, path = stand
+    messages = decoded_messages(path, ["/analyzer/contacts"])
+    assert len(messages) == STEPS
+    schema = OPTIONAL_TOPICS["contacts"].schema
+    for _, _, m in messages[:: STEPS // 10]:
+        assert set(schema["required"]) <= set(m)
+        assert [c["name"] for c in m["contacts"]] == list(FEET)
+        for c in m["contacts"]:
+            assert set(schema["properties"]["contacts"]["items"]["required"]) <= set(c)
+            assert len(c["force"]) == 3 and "torque" not in c
+    states = decoded_messages(path, ["/analyzer/state"])
+    assert {len(m["command"]) for _, _, m in states} == {12}
+    back = analyzer.read_run(path)
+    for name in FEET:
+        np.testing.assert_array_equal(back.contacts[name].force, run.contacts[name].force)
+        np.testing.assert_array_equal(back.contacts[name].active, run.contacts[name].active)
+    np.testing.assert_array_equal(back.data.dynamics_residual, run.data.dynamics_residual)
+    assert back.metrics["contacts"] == run.metrics["contacts"]
+    margins = [run.metrics["contacts"]["contacts"][n]["friction_margin_min"] for n in FEET]
+    assert min(margins) > 0.0
+    np.testing.assert_array_equal(back.data.joint_command, run.command)
+
+
+def test_a_fixed_base_contact_run():
+    """A contact on a fixed base (panda_link8 held at the torque level): it runs, the link
+    stays, the dynamics rows hold (no unactuated rows: τ = M v̇ + h − Jᵀ f)."""
+    case_file = ROOT / "cases" / "joint_limit_hqp.toml"
+    raw = tomllib.loads(case_file.read_text())
+    raw.update(name="panda_touch", duration=0.05)
+    raw["tasks"].append({"name": "touch", "type": "contact", "frame": "panda_link8"})
+    raw["schedule"] = raw["schedule"][:1]
+    raw["schedule"][0]["stack"].insert(0, ["touch"])
+    res = run_prepared(prepare(parse_case(raw, case_file)), None, progress=False, figures=False)
+    run = res.run
+    assert res.failed_steps == 0 and run.command.shape == (res.steps, 7)
+    value = run.tasks["touch"].value
+    assert np.abs(value - value[0]).max() < 1e-6
+    assert np.nanmax(run.dynamics_residual) < 1e-8
+    assert run.contacts["touch"].active.all()
+
+
+def test_contact_fallback_brake_and_hold():
+    rng = np.random.default_rng(3)
+    B = rng.normal(size=(8, 8))
+    M, h, dq = B @ B.T + 8 * np.eye(8), rng.normal(size=8), rng.normal(size=8)
+    u, tau = contact_fallback("brake", dq, np.zeros(8), np.zeros(2), M, h, 2)
+    np.testing.assert_allclose(u, -BRAKE_RATE * dq)
+    np.testing.assert_allclose(tau, (M @ u + h)[6:])
+    last_u, last_tau = rng.normal(size=8), rng.normal(size=2)
+    u, tau = contact_fallback("hold", dq, last_u, last_tau, M, h, 2)
+    np.testing.assert_array_equal(u, last_u)
+    np.testing.assert_array_equal(tau, last_tau)
+
+
+def test_friction_margin_and_residual_by_hand():
+    assert friction_margin(np.array([3.0, 4.0, 20.0]), np.array([0.0, 0.0, 1.0]), 0.5) == 5.0
+    n = np.array([0.0, 1.0, 0.0])  # a wall: the normal along y
+    assert friction_margin(np.array([0.0, 10.0, -1.0]), n, 0.2) == pytest.approx(1.0)
+    M, h = np.diag([2.0, 3.0, 4.0]), np.array([1.0, 1.0, 1.0])
+    J, f = np.array([[1.0, 0.0, 1.0]]), np.array([2.0])
+    dv, tau = np.array([1.0, 0.0, 0.5]), np.array([1.0, 1.0])
+    # M dv + h = [3, 1, 3]; minus [0, 1, 1] and Jᵀ f = [2, 0, 2]: [1, 0, 0]
+    assert dynamics_residual(M, h, dv, tau, [(J, f)]) == 1.0
+
+
+def _stand_raw(**top) -> dict:
+    raw = tomllib.loads(CASE.read_text())
+    raw.update(top)
+    return raw
+
+
+def test_refusals_that_remain():
+    raw = _stand_raw()
+    raw["tasks"] = [t for t in raw["tasks"] if t["type"] != "contact"]
+    raw["schedule"][0]["stack"] = [["com"], ["posture"]]
+    with pytest.raises(CaseError) as err:  # no contact: the base rows cannot be met
+        prepare(parse_case(raw, CASE), codegen=False)
+    assert err.value.key == "level" and "no contact task" in err.value.expected
+    with pytest.raises(CaseError) as err:  # rk4 on the group
+        prepare(parse_case(_stand_raw(integrator="rk4"), CASE), codegen=False)
+    assert err.value.key == "integrator"
+    case_file = ROOT / "cases" / "joint_limit_hqp.toml"
+    raw = tomllib.loads(case_file.read_text())
+    raw.update(controller="null_space", transition="abrupt")
+    raw["tasks"].append({"name": "touch", "type": "contact", "frame": "panda_link8"})
+    raw["schedule"][0]["stack"].insert(0, ["touch"])
+    with pytest.raises(CaseError) as err:  # the other controllers: velocity level only
+        prepare(parse_case(raw, case_file), codegen=False)
+    assert err.value.key == "level"
+
+
+def test_a_failed_contact_step_brakes_and_logs_no_forces(pin_solo):
+    """A failed step with contacts: v̇ = −k_b v drives the plant, the logged τ is the
+    actuated rows of M v̇ + h (pin.rnea), the forces and the residual are NaN."""
+    from analyzer.controllers import StepResult
+
+    setup = prepare(parse_case(_stand_raw(name="stand_fail", duration=0.01), CASE))
+    solve, calls = setup.controller.step, []
+
+    def failing(inp):
+        calls.append(inp.t)
+        if len(calls) == 5:
+            return StepResult(np.full(18, np.nan), found=False, status="injected")
+        return solve(inp)
+
+    setup.controller.step = failing
+    res = run_prepared(setup, None, progress=False, figures=False)
+    run, k = res.run, 4
+    assert res.failed_steps == 1 and not run.found[k]
+    model, data = pin_solo
+    dv = np.diff(run.dq, axis=0)[k] / 0.001
+    np.testing.assert_allclose(dv, -BRAKE_RATE * run.dq[k], atol=1e-9)
+    tau = pin.rnea(model, data, run.q[k], run.dq[k], dv)[6:]
+    np.testing.assert_allclose(run.command[k], tau, atol=1e-8)
+    assert np.isnan(run.contacts["contact_fl"].force[k]).all()
+    assert np.isnan(run.dynamics_residual[k]) and np.isfinite(run.dynamics_residual[k + 1])
