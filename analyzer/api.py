@@ -137,7 +137,9 @@ class Run:
         (:data:`BASE_Q`, :data:`BASE_V`), ``qp_count``,
         ``step_time_s``, ``found``, ``status``, ``qp_retries``, and per task ``<task>.value[i]``,
         ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
-        ``<task>.residual``, ``<task>.truncated_residual``.
+        ``<task>.residual``, ``<task>.truncated_residual``, and per contact task (runs with
+        contacts) ``contact.<name>.fx``, ``.fy``, ``.fz`` (N, world axes), a surface
+        contact's ``.tx``, ``.ty``, ``.tz`` (N m) and ``contact.<name>.activation``.
 
         Raises:
             ImportError: pandas is not installed (``pip install "analyzer[dataframe]"``).
@@ -170,6 +172,11 @@ class Run:
                 cols.update({f"{name}.{key}[{i}]": arr[:, i] for i in range(arr.shape[1])})
             for key in ("activation", "level", "residual", "truncated_residual"):
                 cols[f"{name}.{key}"] = getattr(task, key)
+        for name, c in (getattr(d, "contacts", None) or {}).items():
+            parts = [("f", c.force)] + ([] if c.torque is None else [("t", c.torque)])
+            for prefix, arr in parts:
+                cols.update({f"contact.{name}.{prefix}{a}": arr[:, i] for i, a in enumerate("xyz")})
+            cols[f"contact.{name}.activation"] = c.activation
         return pd.DataFrame(cols, index=pd.Index(d.t, name="t"))
 
 

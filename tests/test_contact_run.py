@@ -239,3 +239,87 @@ def test_a_failed_contact_step_brakes_and_logs_no_forces(pin_solo):
     np.testing.assert_allclose(run.command[k], tau, atol=1e-8)
     assert np.isnan(run.contacts["contact_fl"].force[k]).all()
     assert np.isnan(run.dynamics_residual[k]) and np.isfinite(run.dynamics_residual[k + 1])
+
+
+@pytest.fixture(scope="module")
+def short_stand(tmp_path_factory):
+    """A 0.05 s solo12_stand run written to a run folder (run, run.mcap)."""
+    raw = tomllib.loads(CASE.read_text())
+    raw.update(duration=0.05)
+    out = tmp_path_factory.mktemp("short_stand")
+    res = run_prepared(prepare(parse_case(raw, CASE)), out, progress=False, figures=False)
+    return analyzer.Run(res.run, {}), out / "solo12_stand" / "run.mcap"
+
+
+def test_scene_draws_each_contact_force_as_an_arrow(short_stand, pin_solo):
+    """Per /tf message, one arrow per foot on /scene: tail at the foot (Pinocchio), length
+    |f| * FORCE_ARROW_SCALE, +x axis along f / |f| (f from /analyzer/contacts)."""
+    from log_helpers import decoded_messages
+
+    from analyzer.log.foxglove import FORCE_ARROW_SCALE
+
+    run, path = short_stand
+    model, data = pin_solo
+    msgs = decoded_messages(path, ["/scene", "/tf", "/analyzer/contacts"])
+    forces = {ns: m for topic, ns, m in msgs if topic == "/analyzer/contacts"}
+    tf_times = [ns for topic, ns, _ in msgs if topic == "/tf"]
+    updates = [(ns, m) for topic, ns, m in msgs[1:] if topic == "/scene"]  # after the robot
+    assert [ns for ns, _ in updates] == tf_times and len(tf_times) >= 5
+    steps = {round(t * 1e9): k for k, t in enumerate(run.t)}
+    for ns, m in updates:
+        arrows = {e["id"]: e for e in m["entities"]}
+        assert set(arrows) == {f"contact_force/{name}" for name in FEET}
+        pin.framesForwardKinematics(model, data, run.q[steps[ns]])
+        by_name = {c["name"]: np.array(c["force"]) for c in forces[ns]["contacts"]}
+        for name, frame in FEET.items():
+            e = arrows[f"contact_force/{name}"]
+            assert e["frame_id"] == "world"
+            (a,) = e["arrows"]
+            f = by_name[name]
+            length = a["shaft_length"] + a["head_length"]
+            assert abs(length - np.linalg.norm(f) * FORCE_ARROW_SCALE) < 1e-9
+            p, o = a["pose"]["position"], a["pose"]["orientation"]
+            quat = pin.Quaternion(
+                o.get("w", 0.0), o.get("x", 0.0), o.get("y", 0.0), o.get("z", 0.0)
+            )
+            direction = quat.toRotationMatrix()[:, 0]
+            np.testing.assert_allclose(direction, f / np.linalg.norm(f), atol=1e-9)
+            foot = data.oMf[model.getFrameId(frame)].translation
+            np.testing.assert_allclose([p["x"], p["y"], p["z"]], foot, atol=1e-9)
+
+
+def test_force_update_deletes_the_arrows_of_removed_contacts():
+    from foxglove.messages import SceneUpdate
+
+    from analyzer.log.foxglove import FORCE_ARROW_SCALE, force_update
+    from analyzer.log.reader import protobuf_class
+
+    schema = SceneUpdate.get_schema()
+    decode = protobuf_class(schema.name, schema.data).FromString
+    u = decode(force_update(7, {"a": ((1.0, 2.0, 3.0), (0.0, 0.0, -20.0))}, ["b"]).encode())
+    assert [d.id for d in u.deletions] == ["contact_force/b"]
+    assert u.deletions[0].timestamp.nanos == 7
+    (arrow,) = u.entities[0].arrows
+    assert abs(arrow.shaft_length + arrow.head_length - 20.0 * FORCE_ARROW_SCALE) < 1e-12
+    R = pin.Quaternion(
+        arrow.pose.orientation.w,
+        arrow.pose.orientation.x,
+        arrow.pose.orientation.y,
+        arrow.pose.orientation.z,
+    ).toRotationMatrix()
+    np.testing.assert_allclose(R[:, 0], [0.0, 0.0, -1.0], atol=1e-12)
+
+
+def test_dataframe_has_the_contact_columns(short_stand):
+    pytest.importorskip("pandas")
+    run, _ = short_stand
+    df = run.to_dataframe()
+    for name in FEET:
+        for i, a in enumerate("xyz"):
+            np.testing.assert_array_equal(
+                df[f"contact.{name}.f{a}"], run.contacts[name].force[:, i]
+            )
+        np.testing.assert_array_equal(
+            df[f"contact.{name}.activation"], run.contacts[name].activation
+        )
+        assert f"contact.{name}.tx" not in df

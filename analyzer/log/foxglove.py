@@ -27,6 +27,12 @@ from analyzer.errors import ModelError
 WORLD_FRAME = "world"
 DEFAULT_RGBA = (0.7, 0.7, 0.7, 1.0)
 OBSTACLE_RGBA = (0.9, 0.1, 0.1, 0.4)
+FORCE_RGBA = (0.1, 0.8, 0.2, 1.0)
+FORCE_ARROW_SCALE = 0.01
+"""Length in m of a contact force arrow per N of force (a 10 N force: a 0.1 m arrow)."""
+FORCE_HEAD_FRACTION = 0.2  # part of an arrow's length that is its head
+FORCE_SHAFT_DIAMETER = 0.008  # m
+FORCE_HEAD_DIAMETER = 0.016  # m
 
 MESH_MEDIA_TYPES = {
     ".stl": "model/stl",
@@ -152,14 +158,19 @@ def frame_transforms(
 
 
 def entity(
-    entity_id: str, frame_id: str, metadata: Mapping[str, Any] | None = None, **primitives: Any
+    entity_id: str,
+    frame_id: str,
+    metadata: Mapping[str, Any] | None = None,
+    *,
+    ns: int = 0,
+    **primitives: Any,
 ) -> fm.SceneEntity:
-    """A ``foxglove.SceneEntity`` that stays until replaced (lifetime 0), locked to
-    ``frame_id``, with ``primitives`` (``cubes=[...]``, ``spheres=[...]``, ...) and
-    ``metadata`` given as a mapping."""
+    """A ``foxglove.SceneEntity`` stamped ``ns`` (integer ns) that stays until replaced
+    (lifetime 0), locked to ``frame_id``, with ``primitives`` (``cubes=[...]``,
+    ``spheres=[...]``, ...) and ``metadata`` given as a mapping."""
     metadata = metadata or {}
     return fm.SceneEntity(
-        timestamp=timestamp(0),
+        timestamp=timestamp(ns),
         frame_id=frame_id,
         id=entity_id,
         lifetime=fm.Duration(sec=0, nsec=0),
@@ -321,17 +332,68 @@ def _get(g: Any, key: str, default: Any = None) -> Any:
     return getattr(g, key, default)
 
 
-def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> fm.Pose:
-    """Pose at the midpoint of p0-p1 whose z axis points from p0 to p1."""
-    z = p1 - p0
-    z = z / np.linalg.norm(z)
+def _basis_along(d: np.ndarray) -> np.ndarray:
+    """A rotation matrix (3x3) whose z axis is the unit vector along ``d`` (nonzero)."""
+    z = d / np.linalg.norm(d)
     helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     x = np.cross(helper, z)
     x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _axis_pose(p0: np.ndarray, p1: np.ndarray) -> fm.Pose:
+    """Pose at the midpoint of p0-p1 whose z axis points from p0 to p1."""
     T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, :3] = _basis_along(p1 - p0)
     T[:3, 3] = 0.5 * (p0 + p1)
     return pose(T)
+
+
+def force_arrow_id(contact: str) -> str:
+    """The scene entity id of a contact's force arrow."""
+    return f"contact_force/{contact}"
+
+
+def force_arrow(ns: int, contact: str, position: Sequence[float], force: Sequence[float]):
+    """The world-frame scene entity of one contact force: an arrow whose tail is at
+    ``position`` (m), pointing along ``force`` (N, world axes), of total length (shaft and
+    head) ``|force| * FORCE_ARROW_SCALE`` m; a zero force gives a zero-length arrow."""
+    f = np.asarray(force, dtype=float)
+    length = float(np.linalg.norm(f)) * FORCE_ARROW_SCALE
+    T = np.eye(4)
+    if length > 0.0:  # the arrow's +x axis along f (z, x, y of a z-along-f basis)
+        T[:3, :3] = np.roll(_basis_along(f), 1, axis=1)
+    T[:3, 3] = np.asarray(position, dtype=float)
+    arrow = fm.ArrowPrimitive(
+        pose=pose(T),
+        shaft_length=(1.0 - FORCE_HEAD_FRACTION) * length,
+        shaft_diameter=FORCE_SHAFT_DIAMETER,
+        head_length=FORCE_HEAD_FRACTION * length,
+        head_diameter=FORCE_HEAD_DIAMETER,
+        color=color(FORCE_RGBA),
+    )
+    meta = {"contact": contact, "force_N": f.tolist()}
+    return entity(force_arrow_id(contact), WORLD_FRAME, meta, ns=ns, arrows=[arrow])
+
+
+def force_update(
+    ns: int,
+    arrows: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+    removed: Iterable[str] = (),
+) -> fm.SceneUpdate:
+    """``foxglove.SceneUpdate`` at ``ns``: the force arrow of each active contact
+    (``arrows``: contact -> (position in m, force in N)) and the deletion of the arrows of
+    the ``removed`` contacts."""
+    deletions = [
+        fm.SceneEntityDeletion(
+            timestamp=timestamp(ns),
+            type=fm.SceneEntityDeletionType.MatchingId,
+            id=force_arrow_id(c),
+        )
+        for c in removed
+    ]
+    entities = [force_arrow(ns, c, p, f) for c, (p, f) in arrows.items()]
+    return fm.SceneUpdate(deletions=deletions, entities=entities)
 
 
 def obstacle_entity(geometry: Any) -> fm.SceneEntity:

@@ -148,7 +148,9 @@ class RunLogger:
 
     Each topic is an SDK channel of this logger's own :class:`foxglove.Context`, so two
     loggers in one process never share a channel; a ``live`` view adds the SDK's
-    WebSocket server to that context.
+    WebSocket server to that context. ``contact_frames`` (contact task -> its frame, a
+    link) adds, at each /tf, the force arrow of every active contact to ``/scene``
+    (:func:`analyzer.log.foxglove.force_update`); runs without contacts write none.
 
     Attributes:
         path: the MCAP file.
@@ -171,6 +173,7 @@ class RunLogger:
         link_poses: Callable[[np.ndarray], Mapping[str, np.ndarray]],
         visuals: Sequence[Any],
         extra_entities: Sequence[fm.SceneEntity] = (),
+        contact_frames: Mapping[str, str] | None = None,
         tf_rate_hz: float = 100.0,
         chunk_size: int = CHUNK_SIZE,
         live: LiveView | None = None,
@@ -187,6 +190,11 @@ class RunLogger:
         # validate the scene now so a bad model fails before any file is written
         self._entities = foxglove.visual_entities(visuals, self._links, base)
         self._entities += list(extra_entities)
+        self._contact_frames = dict(contact_frames or {})
+        for name, frame in self._contact_frames.items():
+            if frame not in self._links:
+                raise ModelError(None, f"frame '{frame}' of contact '{name}'", "a logged link")
+        self._drawn: set[str] = set()  # contacts whose force arrow is on /scene
         self._tf_period_ns = round(1e9 / tf_rate_hz)
         self._next_tf_ns = 0
         self._chunk_size = int(chunk_size)
@@ -382,9 +390,31 @@ class RunLogger:
                     msg = {"timestamp": time_msg(ns), "t": float(record.t[k]), **next(contacts)}
                     channels["contacts"].log(dumps(msg, option=opt), log_time=ns)
                 if self._tf_due(ns):
-                    tf.log(foxglove.frame_transforms(ns, poses(record.q[k]), links), log_time=ns)
+                    at = poses(record.q[k])
+                    tf.log(foxglove.frame_transforms(ns, at, links), log_time=ns)
+                    if self._contact_frames:
+                        channels["scene"].log(self._force_update(ns, record, k, at), log_time=ns)
         self.steps += stop - start
         self.log_time_s += time.perf_counter() - t0 - (self._waited_s() - waited)
+
+    def _force_update(
+        self, ns: int, record: Any, k: int, at: Mapping[str, np.ndarray]
+    ) -> fm.SceneUpdate:
+        """The ``/scene`` update of step ``k``: an arrow per active contact with a finite
+        force (at its frame's position in ``at``), deletions of the arrows drawn before
+        whose contact no longer qualifies."""
+        arrows = {}
+        for i, (name, d) in enumerate(zip(record.contact_names, record.contact_dims, strict=True)):
+            f = record.forces[k, d][:3]
+            if (
+                name in self._contact_frames
+                and record.contact_active[k, i]
+                and np.isfinite(f).all()
+            ):
+                arrows[name] = (at[self._contact_frames[name]][:3, 3], f)
+        removed = sorted(self._drawn - set(arrows))
+        self._drawn = set(arrows)
+        return foxglove.force_update(ns, arrows, removed)
 
     def event(self, t: float, message: str, *, level: str = "INFO", name: str = "schedule") -> None:
         """A ``foxglove.Log`` message on ``/analyzer/events``, logged with the first step

@@ -137,6 +137,7 @@ def simulate_logged(
         link_poses=setup.link_poses,
         visuals=model.visuals,
         extra_entities=[obstacle_entity(g) for g in extra],
+        contact_frames={name: setup.tasks[name].frame for name in setup.contacts},
         tf_rate_hz=case.tf_rate_hz,
         live=live,
     )
