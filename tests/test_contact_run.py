@@ -1,6 +1,8 @@
 """Torque-level runs with contact tasks (issue 22): the shipped ``solo12_stand`` case end
 to end (forces, whole-body dynamics, feet, log, metrics), a fixed-base contact run, the
-fallback of a failed contact step and the refusals that remain.
+fallback of a failed contact step, the refusals that remain, and the shipped
+``solo12_lift_foot_abrupt`` (a contact removed and put back while its foot swings) and
+``g1_single_support_abrupt`` (surface contacts, single support).
 
 References: Pinocchio (``pin.rnea`` for M v̇ + h, LOCAL_WORLD_ALIGNED frame Jacobians,
 ``pin.computeCentroidalMomentumTimeVariation``: Σ f + m g = dḣ_G.linear and
@@ -50,6 +52,27 @@ def stand(tmp_path_factory):
 def accelerations(run) -> np.ndarray:
     """(K - 1, nv) v̇ of each step but the last, from the logged velocities."""
     return np.diff(run.dq, axis=0) / run.data.case["dt"]
+
+
+def rnea_residual(
+    run, k: int, dv: np.ndarray, model, data, feet: dict[str, str] = FEET
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M v̇ + h, M v̇ + h − Sᵀτ − Σ Jᵀ [f; τ_c]) of step k by ``pin.rnea`` and the contact
+    frames' LOCAL_WORLD_ALIGNED Jacobians (``feet``: contact name -> frame), from the logged
+    q, dq, τ, forces and (surface contacts) torques about the frame origins."""
+    q, v = run.q[k], run.dq[k]
+    rnea = pin.rnea(model, data, q, v, dv).copy()
+    r = rnea.copy()
+    r[6:] -= run.command[k]
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    for name, frame in feet.items():
+        J = pin.getFrameJacobian(model, data, model.getFrameId(frame), pin.LOCAL_WORLD_ALIGNED)
+        c = run.contacts[name]
+        r -= J[:3].T @ c.force[k]
+        if c.torque is not None:
+            r -= J[3:].T @ c.torque[k]
+    return rnea, r
 
 
 def test_stand_no_failure_feet_fixed_command_width(stand, pin_solo):
@@ -103,15 +126,7 @@ def test_stand_dynamics_residual_with_rnea(stand, pin_solo):
     a = accelerations(run)
     worst = np.zeros(STEPS - 1)
     for k in range(STEPS - 1):
-        q, v = run.q[k], run.dq[k]
-        rnea = pin.rnea(model, data, q, v, a[k]).copy()
-        r = rnea.copy()
-        r[6:] -= run.command[k]
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        for name, frame in FEET.items():
-            J = pin.getFrameJacobian(model, data, model.getFrameId(frame), pin.LOCAL_WORLD_ALIGNED)
-            r -= J[:3].T @ run.contacts[name].force[k]
+        rnea, r = rnea_residual(run, k, a[k], model, data)
         worst[k] = np.abs(r).max()
         assert worst[k] <= 1e-9 * np.abs(rnea).max(), k
     np.testing.assert_allclose(run.data.dynamics_residual[:-1], worst, rtol=0, atol=1e-11)
@@ -323,3 +338,99 @@ def test_dataframe_has_the_contact_columns(short_stand):
             df[f"contact.{name}.activation"], run.contacts[name].activation
         )
         assert f"contact.{name}.tx" not in df
+
+
+LIFT = ROOT / "cases" / "solo12_lift_foot_abrupt.toml"
+
+
+@pytest.fixture(scope="module")
+def lift():
+    return analyzer.run(LIFT)
+
+
+@pytest.mark.slow
+def test_lift_foot_stance_swing_and_forces(lift, pin_solo):
+    """The shipped ``solo12_lift_foot_abrupt`` (5001 steps, ~12 s): the HR contact removed
+    over 2-4 s while its foot goes 3 cm up and back. The stance feet stay within 1e-6 m,
+    HR lifts ≥ 2.9 cm and is back within 1e-5 m when its contact returns, its force is 0
+    while removed and carries weight after; Σ f = m g where the CoM and the legs rest."""
+    run = lift
+    model, data = pin_solo
+    t = run.t
+    assert run.solver.found.all() and run.q.shape == (5001, 19)
+    feet = []
+    for qk in run.q:
+        pin.framesForwardKinematics(model, data, qk)
+        feet.append([data.oMf[model.getFrameId(f)].translation.copy() for f in FEET.values()])
+    feet = np.array(feet)  # (K, 4, 3): FL, FR, HL, HR
+    assert np.abs(feet[:, :3] - feet[0, :3]).max() < 1e-6
+    rise = feet[:, 3, 2] - feet[0, 3, 2]
+    assert rise.max() >= 0.029
+    back = np.searchsorted(t, 4.0 - 1e-9)
+    assert np.abs(feet[back, 3] - feet[0, 3]).max() < 1e-5
+    hr = run.contacts["contact_hr"]
+    removed = (t > 2.0 - 1e-9) & (t < 4.0 - 1e-9)  # the steps of 2.0 s to 3.999 s
+    assert not hr.active[removed].any() and hr.active[~removed].all()
+    assert np.all(hr.force[removed] == 0.0)
+    assert np.all(hr.force[~removed & (t > 2.0), 2] > 0.0)
+    weight = pin.computeTotalMass(model) * 9.81
+    total = sum(run.contacts[name].force for name in FEET)
+    rest = ((t >= 1.75) & (t < 2.0)) | (t >= 4.25)  # the CoM settled, the foot down
+    np.testing.assert_allclose(total[rest], np.tile([0, 0, weight], (rest.sum(), 1)), atol=1e-6)
+
+
+@pytest.mark.slow
+def test_lift_foot_dynamics_residual_and_force_jumps(lift, pin_solo):
+    """M v̇ + h − Sᵀτ − Σ Jᵀ f by ``pin.rnea`` within 1e-9 of the generalized forces every
+    20 steps; the contacts' largest force jump is inside the event windows (the HR
+    contact's return at 4 s), ≥ 10 times the largest outside."""
+    run = lift
+    model, data = pin_solo
+    a = accelerations(run)
+    for k in range(0, len(a), 20):
+        rnea, r = rnea_residual(run, k, a[k], model, data)
+        assert np.abs(r).max() <= 1e-9 * np.abs(rnea).max(), k
+    for name in FEET:
+        jump = run.metrics["contacts"]["contacts"][name]["max_force_jump"]
+        assert jump["inside_t"] == pytest.approx(4.0) and jump["inside"] > 10 * jump["outside"]
+    hr = run.contacts["contact_hr"].force
+    assert run.metrics["contacts"]["contacts"]["contact_hr"]["max_force_jump"]["inside"] == (
+        pytest.approx(np.abs(hr[4000] - hr[3999]).max(), rel=1e-12)
+    )
+
+
+@pytest.mark.slow
+def test_g1_single_support():
+    """The shipped ``g1_single_support_abrupt`` (1901 steps at 2 ms): two surface contacts,
+    the CoM over the left sole, the right contact removed over 2.2-2.9 s while a
+    frame_position task holds the foot. No failed step, both soles within 2e-6 m, the right
+    force 0 while removed and carrying weight after, Σ f = m g once settled (t ≥ 3.6 s),
+    the dynamics residual by ``pin.rnea`` within 1e-8 of the generalized forces."""
+    model = pin.buildModelFromUrdf(
+        str(resolve_robot("example-robot-data:g1", None)), pin.JointModelFreeFlyer()
+    )
+    data = model.createData()
+    run = analyzer.run(ROOT / "cases" / "g1_single_support_abrupt.toml")
+    t, soles = run.t, {"contact_left": "left_ankle_roll_link"}
+    soles["contact_right"] = "right_ankle_roll_link"
+    assert run.solver.found.all() and run.q.shape == (1901, 36)
+    start = None
+    for qk in run.q[::10]:
+        pin.framesForwardKinematics(model, data, qk)
+        p = np.array([data.oMf[model.getFrameId(f)].translation for f in soles.values()])
+        start = p if start is None else start
+        assert np.abs(p - start).max() < 2e-6
+    right = run.contacts["contact_right"]
+    removed = (t > 2.2 - 1e-9) & (t < 2.9 - 1e-9)
+    assert not right.active[removed].any() and right.active[~removed].all()
+    assert np.all(right.force[removed] == 0.0) and np.all(right.torque[removed] == 0.0)
+    assert np.all(right.force[t > 2.9 - 1e-9, 2] > 0.0)
+    total = run.contacts["contact_left"].force + right.force
+    weight = pin.computeTotalMass(model) * 9.81  # 327.08 N
+    np.testing.assert_allclose(
+        total[t >= 3.6], np.tile([0, 0, weight], ((t >= 3.6).sum(), 1)), atol=1e-6
+    )
+    a = accelerations(run)
+    for k in range(0, len(a), 20):
+        rnea, r = rnea_residual(run, k, a[k], model, data, soles)
+        assert np.abs(r).max() <= 1e-8 * np.abs(rnea).max(), k

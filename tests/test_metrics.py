@@ -360,3 +360,19 @@ def test_violated_levels_count_fully_active_tasks_with_a_residual():
     # step 0: level 1 twice -> 1; step 1: levels 0 and 2 -> 2; step 2: a task out of the
     # stack and a partial one do not count -> 1 (level 0); step 3: partial / within tol -> 0
     assert violated_levels(levels, act, res).tolist() == [1, 2, 1, 0]
+
+
+def test_max_force_jump_inside_and_outside_the_windows_by_hand():
+    """A contact removed at 0.2 s (window [0.2, 0.25] s): the removal's 5.5 N jump is
+    inside; 0.5 N at 0.1 s and 2 N (y component, ∞-norm) at 0.4 s are outside; the jump
+    into the failed step's NaN force at 0.5 s is ignored."""
+    from analyzer.metrics.contacts import max_force_jump
+    from analyzer.metrics.continuity import EventWindow
+
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    f = np.array([[0, 0, 5], [0, 0, 5.5], [0, 0, 0], [0, 0, 0], [1, -2, 0], [np.nan] * 3])
+    window = EventWindow(0.2, 0.2, 0.25, "removal", "contact removed", True)
+    got = max_force_jump(t, f, [window])
+    assert got == {"inside": 5.5, "inside_t": 0.2, "outside": 2.0, "outside_t": 0.4}
+    assert max_force_jump(t, f, [])["inside"] is None  # no window: nothing inside
+    assert max_force_jump(t, f, [])["outside"] == 5.5

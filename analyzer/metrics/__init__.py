@@ -58,7 +58,7 @@ def compute_metrics(run: Any) -> dict[str, Any]:
         "timing": timing,
         "schedule_events": schedule_qp_counts(t, run.qp_count, events),
     }
-    contacts = contact_metrics(run)
+    contacts = contact_metrics(run, windows)
     if contacts is not None:  # runs with contact tasks only
         metrics["contacts"] = contacts
     return metrics

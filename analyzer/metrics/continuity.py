@@ -206,7 +206,15 @@ def jumps_in_window(t: np.ndarray, window: EventWindow) -> np.ndarray:
     return (t[1:] >= window.t - TIME_TOL) & (t[:-1] <= window.window_end + TIME_TOL)
 
 
-def _argmax_jump(t: np.ndarray, jumps: np.ndarray, mask: np.ndarray) -> tuple[Any, Any]:
+def inside_windows(t: np.ndarray, windows: Sequence[EventWindow]) -> np.ndarray:
+    """(K-1,) mask of the jumps inside any of ``windows`` (:func:`jumps_in_window`)."""
+    inside = np.zeros(max(np.asarray(t).shape[0] - 1, 0), dtype=bool)
+    for w in windows:
+        inside |= jumps_in_window(t, w)
+    return inside
+
+
+def argmax_jump(t: np.ndarray, jumps: np.ndarray, mask: np.ndarray) -> tuple[Any, Any]:
     """(max jump, its time t_k) over the finite jumps of ``mask``; (None, None) if none."""
     sel = mask & np.isfinite(jumps)
     if not sel.any():
@@ -249,13 +257,12 @@ def continuity_metrics(
     qp = np.asarray(qp_count, dtype=int)
     jumps = command_jumps(u)
     everywhere = np.ones(jumps.shape, dtype=bool)
-    top, top_t = _argmax_jump(t, jumps, everywhere)
-    inside = np.zeros(jumps.shape, dtype=bool)
+    top, top_t = argmax_jump(t, jumps, everywhere)
+    inside = inside_windows(t, windows)
     events = []
     for w in windows:
         mask = jumps_in_window(t, w)
-        inside |= mask
-        w_max, w_t = _argmax_jump(t, jumps, mask)
+        w_max, w_t = argmax_jump(t, jumps, mask)
         steps = in_interval(t, w.t, w.window_end)
         events.append(
             {
