@@ -96,7 +96,7 @@ def _scipy_level(M, h, contacts, task, eps):
     # pyramid and normal force: C x >= 0
     C = np.zeros((5 * len(names), nv + nf))
     for i, c in enumerate(names):
-        mu, k = contacts[c].friction, nv + 3 * i
+        mu, k = contacts[c].friction / np.sqrt(2.0), nv + 3 * i  # the inscribed pyramid
         for j, (col, sign) in enumerate([(0, -1), (0, 1), (1, -1), (1, 1)]):
             C[5 * i + j, k + col], C[5 * i + j, k + 2] = sign, mu
         C[5 * i + 4, k + 2] = 1.0
@@ -134,8 +134,10 @@ def test_random_stance_matches_scipy_and_dynamics(seed, mode):
     for name, c in contacts.items():
         assert np.abs(c.jacobian @ vd - c.desired).max() < 1e-9 * scale
         fx, fy, fz = res.forces[name]
+        mu_p = c.friction / np.sqrt(2.0)
         assert fz >= -1e-9
-        assert abs(fx) <= c.friction * fz + 1e-9 and abs(fy) <= c.friction * fz + 1e-9
+        assert abs(fx) <= mu_p * fz + 1e-9 and abs(fy) <= mu_p * fz + 1e-9
+        assert np.hypot(fx, fy) <= c.friction * fz + 1e-9  # inside the Coulomb cone
     # τ reproduces the dynamics: M v̇ + h − Sᵀ τ − Jᵀ f = 0
     S_tau = np.concatenate([np.zeros(6), res.torque])
     assert res.torque.shape == (nv - 6,)
@@ -161,7 +163,8 @@ def test_the_friction_cone_binds_in_the_random_stances():
         )
         for name, c in contacts.items():
             fx, fy, fz = res.forces[name]
-            bound += min(c.friction * fz - abs(fx), c.friction * fz - abs(fy), fz) < 1e-7
+            mu_p = c.friction / np.sqrt(2.0)
+            bound += min(mu_p * fz - abs(fx), mu_p * fz - abs(fy), fz) < 1e-7
     assert bound > 0
 
 
@@ -215,7 +218,8 @@ def test_symmetric_stance_carries_m_g_over_four(eps, tangential):
 def test_friction_cone_limits_a_tangential_push():
     """A body on a Cartesian leg (3 actuated prismatic joints between the centre of mass
     and a point foot): the push asks a_x = 10 m/s² with the height held above it, so
-    f_n = m g and the foot can give at most μ f_n: a_x = μ g, f_x = μ m g."""
+    f_n = m g and the foot can give at most μ_p f_n along a tangent, μ_p = μ / √2 the
+    inscribed pyramid: a_x = μ_p g, f_x = μ_p m g."""
     mass, mu, leg = 10.0, 0.3, 0.5
     M = np.diag([mass] * 3 + [0.2, 0.2, 0.2] + [leg] * 3)
     h = np.concatenate([[0.0, 0.0, mass * G], np.zeros(3), [0.0, 0.0, leg * G]])
@@ -231,8 +235,9 @@ def test_friction_cone_limits_a_tangential_push():
     assert res.found, res.status
     fx, _, fz = res.forces["foot"]
     assert fz == pytest.approx(mass * G, abs=1e-7)
-    assert fx == pytest.approx(mu * fz, abs=1e-7)  # the closed-form bound μ f_n
-    assert res.command[0] == pytest.approx(mu * G, abs=1e-7)
+    mu_p = mu / np.sqrt(2.0)
+    assert fx == pytest.approx(mu_p * fz, abs=1e-7)  # the closed-form bound μ_p f_n
+    assert res.command[0] == pytest.approx(mu_p * G, abs=1e-7)
 
 
 def test_fixed_base_with_a_contact_returns_every_torque():
@@ -277,7 +282,7 @@ def test_surface_rows_are_the_cone_of_the_four_corner_pyramids():
             corner = 0.5 * (sx * lx * m1 + sy * ly * m2)
             for ex in (1, -1):
                 for ey in (1, -1):
-                    f = n + mu * (ex * m1 + ey * m2)
+                    f = n + mu / np.sqrt(2.0) * (ex * m1 + ey * m2)  # inscribed pyramid
                     gens.append(np.concatenate([f, np.cross(corner, f)]))
     cone = np.array(gens).T
 
@@ -295,25 +300,50 @@ def test_surface_rows_are_the_cone_of_the_four_corner_pyramids():
             lp = linprog(np.zeros(16), A_eq=cone, b_eq=w, bounds=[(0, None)] * 16)
             assert lp.status == 0, w
     assert checked > 100
-    assert not inside(np.concatenate([5 * n, 10 * n]))  # a yaw torque beyond μ (X + Y) f_n
+    assert not inside(np.concatenate([5 * n, 10 * n]))  # a yaw torque beyond μ_p (X + Y) f_n
+
+
+@pytest.mark.parametrize("kind", ["point", "surface"])
+def test_every_admitted_force_is_inside_the_coulomb_cone(kind):
+    """The rows of a contact (tilted normal) admit only forces with μ n·f − ‖f_t‖ >= 0
+    (the inscribed pyramid), and admit forces on the pyramid's faces, where ‖f_t‖ is
+    μ/√2 n·f along a tangent."""
+    rng = np.random.default_rng(11)
+    normal = np.array([0.3, 0.1, 1.0]) / np.linalg.norm([0.3, 0.1, 1.0])
+    mu = 0.7
+    size = (0.2, 0.1) if kind == "surface" else None
+    c = ContactRows("c", kind, np.zeros((6, 6)), np.zeros(6), mu, normal, size=size)
+    F, lower, upper = force_rows(c)
+    admitted = 0
+    for _ in range(4000):
+        w = rng.normal(size=F.shape[1]) * 0.3
+        w[:3] += normal  # around the normal direction
+        w[3:] *= 0.05  # torques of the size the rectangle can carry (N m)
+        if np.all(F @ w <= upper + 1e-12) and np.all(F @ w >= lower - 1e-12):
+            admitted += 1
+            fn = normal @ w[:3]
+            assert mu * fn - np.linalg.norm(w[:3] - fn * normal) >= -1e-12
+    assert admitted > 50
+    t1, _ = tangents(normal)
+    on_face = normal + mu / np.sqrt(2.0) * t1
+    w = on_face if kind == "point" else np.concatenate([on_face, np.zeros(3)])
+    assert np.all(F @ w <= upper + 1e-12) and np.all(F @ w >= lower - 1e-12)
 
 
 # --------------------------------------------------------------------------- events
 
 
-def test_hqp_events_that_insert_or_remove_a_contact_are_refused():
+def test_hqp_events_that_insert_or_remove_a_contact_are_supported():
+    """Contact changes have their construction (tests/test_hqp_contact_transitions.py);
+    the task part of an event is checked on the lifted stacks."""
     contacts = frozenset({"lf", "rf"})
     old, new = (("lf", "rf"), ("com",)), (("lf",), ("com",))
-    why = HQPController.unsupported_event(old, new, "hqp", contacts=contacts)
-    assert why is not None and "removes contact 'rf'" in why and "abrupt" in why
-    why = HQPController.unsupported_event(new, old, "hqp", contacts=contacts)
-    assert why is not None and "inserts contact 'rf'" in why
-    assert HQPController.unsupported_event(old, new, "abrupt", contacts=contacts) is None
+    for transition in ("hqp", "force_ramp", "abrupt"):
+        assert HQPController.unsupported_event(old, new, transition, contacts=contacts) is None
+        assert HQPController.unsupported_event(new, old, transition, contacts=contacts) is None
     # a contact that only changes level is lifted to the contact level: nothing moves
     moved = (("com",), ("lf", "rf"))
     assert HQPController.unsupported_event(old, moved, "hqp", contacts=contacts) is None
-    # without the contacts named, the same event is an ordinary removal (supported)
-    assert HQPController.unsupported_event(old, new, "hqp") is None
 
 
 def test_floating_base_needs_the_torque_level():

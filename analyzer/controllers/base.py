@@ -212,6 +212,9 @@ class StepResult:
             runner's ``M u + h``.
         forces: with contacts, each active contact's force (3) or wrench (6), world axes
             (N, N m), by name; empty otherwise.
+        contact_activation: with contacts, each active contact's activation in [0, 1]
+            (1 outside contact transitions, :mod:`analyzer.controllers.hqp.contact_transitions`),
+            by name; empty otherwise.
     """
 
     command: np.ndarray
@@ -224,6 +227,7 @@ class StepResult:
     task_residuals: np.ndarray | None = None
     torque: np.ndarray | None = None
     forces: Mapping[str, np.ndarray] = field(default_factory=dict)
+    contact_activation: Mapping[str, float] = field(default_factory=dict)
 
 
 class Controller(Protocol):

@@ -51,7 +51,7 @@ from analyzer.metrics.common import (
     in_interval,
     json_float,
 )
-from analyzer.schedule import Event, derive_events
+from analyzer.schedule import Event, derive_events, phased_contacts
 from analyzer.stack import as_stack
 
 MARGIN_S = 0.2  # s added after the end of every event
@@ -109,7 +109,8 @@ def schedule_entries(case: Mapping[str, Any], file: Any = None) -> list[Schedule
 
 def schedule_events(case: Mapping[str, Any], file: Any = None) -> tuple[Event, ...]:
     """Changes of stack in a logged case's schedule (see the module definitions)."""
-    return derive_events(schedule_entries(case, file))
+    contacts = phased_contacts(case.get("transition"), case.get("tasks"))
+    return derive_events(schedule_entries(case, file), contacts)
 
 
 def _schedule_window(ev: Event, margin: float) -> EventWindow:

@@ -23,7 +23,7 @@ from analyzer.case import Case
 from analyzer.codegen import CompiledEvaluator, maybe_compile
 from analyzer.controllers import CONTROLLERS, StepInput, controller_class
 from analyzer.errors import CaseError, ModelError
-from analyzer.schedule import Schedule
+from analyzer.schedule import Schedule, phased_contacts
 from analyzer.stack import Stack
 from analyzer.tasks.model import (
     TaskLayout,
@@ -99,6 +99,25 @@ class Setup:
     def evaluate_tasks(self, q: np.ndarray, dq: np.ndarray, p: np.ndarray) -> TaskOutputs:
         """The compiled task Function at (q, dq) with task parameters p (reused arrays)."""
         return self.task_model.evaluate(q, dq, p)
+
+
+def check_phase_times(case: Case, schedule: Schedule) -> None:
+    """Refuse a schedule whose events overlap once contact changes run in two phases
+    (:mod:`analyzer.schedule`): an entry that changes a contact and a task over
+    ``duration`` keeps the schedule busy for twice that.
+
+    Raises:
+        CaseError: an event starts before the previous one ends (names the entry's ``t``).
+    """
+    events = schedule.events
+    for before, after in itertools.pairwise(events):
+        if after.index != before.index and after.t + 1e-9 < before.end:
+            raise case.error(
+                f"schedule[{after.index}].t",
+                f"a time >= {before.end:g} s: schedule[{before.index}] changes contacts and "
+                "tasks, two phases of its duration each (the contact change, then the rest)",
+                after.t,
+            )
 
 
 def prepare(case: Case, *, codegen: bool = True) -> Setup:
@@ -180,7 +199,8 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
             "controller's v̇, integrated once per period)",
             case.integrator,
         )
-    schedule = Schedule(case.schedule)
+    schedule = Schedule(case.schedule, phased_contacts(case.transition, case.tasks))
+    check_phase_times(case, schedule)
     for ev in schedule.events:
         kwargs = {"contacts": contacts} if contacts else {}
         reason = cls.unsupported_event(ev.old, ev.new, case.transition, **kwargs)

@@ -16,9 +16,17 @@ cascade: :func:`lifted`) holds, in the rows of :meth:`ContactProblem.top_rows`:
 * each contact's motion constraint ``J_c v̇ = a_des − J̇_c v`` (:class:`ContactRows`
   ``desired``, from the contact task, :mod:`analyzer.tasks.contact`);
 * each contact's force rows (:func:`force_rows`): the linearised friction pyramid
-  ``|t_i·f| <= μ n·f`` (4 faces), ``f_min <= n·f <= f_max``, and for a surface contact
+  ``|t_i·f| <= μ_p n·f`` (4 faces), ``f_min <= n·f <= f_max``, and for a surface contact
   the centre-of-pressure bounds ``|τ_x| <= (ly/2) f_n``, ``|τ_y| <= (lx/2) f_n`` and the
   yaw-torque bound below.
+
+Friction pyramid (a decision, issue 23): μ_p = μ / √2 (:func:`pyramid_friction`), the
+pyramid *inscribed* in the Coulomb cone ``‖f_t‖ <= μ n·f``, so every force the QP admits
+sticks (the logged friction margin ``μ n·f − ‖f_t‖`` is ≥ 0). The circumscribed pyramid
+(μ_p = μ, the previous choice) admits tangential forces up to √2 μ n·f along its edges: a
+contact whose force is being brought to zero by a transition was measured at a margin of
+−0.01 N with it. μ_p replaces μ in every row below (the corners of a surface contact carry
+the inscribed pyramid too).
 
 The level is one level of the cascade: its rows are met exactly when they can be (the
 usual case: the dynamics rows always can, M_u has full row rank); when they cannot, its
@@ -57,6 +65,7 @@ actuated rows of the dynamics, the command sent to the actuators.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -85,10 +94,16 @@ def tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(n, t1)
 
 
+def pyramid_friction(mu: float) -> float:
+    """μ_p = μ / √2: the friction coefficient of the pyramid inscribed in the cone of μ
+    (module docstring)."""
+    return float(mu) / math.sqrt(2.0)
+
+
 def _local_rows(c: ContactRows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The force rows of ``c`` on its local components (t1, t2, n[, torques]):
     (matrix, lower, upper)."""
-    mu = float(c.friction)
+    mu = pyramid_friction(c.friction)
     rows, lower, upper = [], [], []
     width = 3 if c.kind == POINT else 6
     for i in (0, 1):  # |f_t| <= mu f_n on both tangents (4 faces)
@@ -249,22 +264,3 @@ def contact_input(inp: StepInput, problem: ContactProblem) -> StepInput:
 def contact_problem(inp: StepInput, nv: int, unactuated: int) -> ContactProblem:
     """The step's contact problem: the active contacts of :func:`active_contacts`."""
     return ContactProblem(nv, unactuated, tuple(inp.contacts[t] for t in active_contacts(inp)))
-
-
-def contact_change(inp: StepInput) -> str | None:
-    """The first contact the step's event inserts or removes, as a message, or None."""
-    old = {t for level in inp.old for t in level if t in inp.contacts}
-    new = {t for level in inp.new for t in level if t in inp.contacts}
-    return changed_contact(old, new)
-
-
-def changed_contact(old: set[str] | frozenset[str], new: set[str] | frozenset[str]) -> str | None:
-    """Why an event from contacts ``old`` to ``new`` has no continuous construction yet."""
-    moved = sorted(old ^ new)
-    if not moved:
-        return None
-    verb = "inserts" if moved[0] in new else "removes"
-    return (
-        f"the event {verb} contact {moved[0]!r}: continuous contact changes are not "
-        'supported yet (use transition = "abrupt": the contact is in or out from the event on)'
-    )

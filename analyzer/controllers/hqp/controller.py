@@ -15,11 +15,22 @@ import numpy as np
 
 from analyzer.controllers.base import PlanQuery, StepInput, StepResult
 from analyzer.controllers.hqp.cascade import CompiledPlan, PlanResult, Settings
+from analyzer.controllers.hqp.contact_transitions import (
+    ABRUPT,
+    CONTACT_TRANSITIONS,
+    FORCE_RAMP,
+    NO_CONTACT_EVENT,
+    ContactEvent,
+    blended_rows,
+    contact_event,
+    normal_force,
+    ramped_rows,
+    tasks_also_change,
+    with_rows,
+)
 from analyzer.controllers.hqp.contacts import (
     CONTACT_LEVEL,
     FLOATING_BASE,
-    changed_contact,
-    contact_change,
     contact_input,
     contact_problem,
     lifted,
@@ -156,7 +167,9 @@ class HQPController:
     """
 
     levels: ClassVar[frozenset[str]] = frozenset({"velocity", "acceleration", "torque"})
-    transitions: ClassVar[frozenset[str]] = frozenset({"abrupt", "hqp"})
+    transitions: ClassVar[frozenset[str]] = frozenset(CONTACT_TRANSITIONS)
+    """``abrupt``, ``hqp`` (Kim 2019) and ``force_ramp`` (tasks abrupt, a removed
+    contact's normal force ramped to f_min first: TSID's baseline, :mod:`.contact_transitions`)."""
 
     def __init__(
         self, *, nq: int, level: str, transition: str, floating: bool = False, **options: Any
@@ -223,6 +236,8 @@ class HQPController:
         self._level_nodes: dict[tuple, tuple[int | None, ...]] = {}  # (plan, new stack)
         self._built = 0  # plans built, cold retries included
         self._contact_tasks: frozenset[str] = frozenset()  # the bound task model's contacts
+        self._last_forces: dict[str, np.ndarray] = {}  # the last solved step's forces
+        self._ramp_start: dict[tuple, float] = {}  # force_ramp: n·f at each removal's start
 
     @staticmethod
     def _mode(mode: Any, fused: Any) -> str:
@@ -252,22 +267,17 @@ class HQPController:
         Both values of ``swap`` support the same events (every pair of stacks over up to
         four tasks: tested for ``"paper"``, checked once for ``"new_order"``), so a check
         without the option also holds for ``"new_order"`` there. ``contacts`` names the
-        case's contact tasks: an ``"hqp"`` event that inserts or removes one is refused
-        (only abrupt contact changes exist yet); the others are checked on the stacks
-        the cascade solves, the contacts lifted into the contact level (:mod:`.contacts`).
+        case's contact tasks: contact insertions and removals have their own construction
+        (:mod:`.contact_transitions`; the schedule runs an entry's contact change and its
+        task change as two events, :mod:`analyzer.schedule`); the task changes are checked
+        on the stacks the cascade solves, the contacts lifted into the contact level.
         """
         if transition != "hqp" or old == new:
             return None
         if contacts:
-            held = {t for s in (old, new) for level in s for t in level if t in contacts}
-            reason = changed_contact(
-                {t for level in old for t in level} & held,
-                {t for level in new for t in level} & held,
-            )
-            if reason:
-                return f"hqp transition {old} -> {new}: {reason}"
+            held = tuple(t for s in (old, new) for level in s for t in level if t in contacts)
             if held:
-                old, new = lifted(old, tuple(held)), lifted(new, tuple(held))
+                old, new = lifted(old, held), lifted(new, held)
                 if old == new:
                     return None
         try:
@@ -287,7 +297,7 @@ class HQPController:
         }
         old, new = restrict(inp.old, present), restrict(inp.new, present)
         in_transition = self.transition == "hqp" and inp.beta < 1.0 and old != new
-        if self.transition == "abrupt":
+        if self.transition != "hqp":  # abrupt, force_ramp: the tasks change at once
             return new, new, False, frozenset(), frozenset()
         both = set(stack_tasks(new)) & (set(stack_tasks(old)) if in_transition else present)
         state = {t for t in inp.activation if t in both}
@@ -543,11 +553,78 @@ class HQPController:
 
     def _contact_step(self, inp: StepInput) -> StepResult:
         """One step in x = [v̇; f] with the contact level on top (:mod:`.contacts`):
-        ``command`` is v̇ (nv), ``torque`` τ, ``forces`` each contact's force."""
+        ``command`` is v̇ (nv), ``torque`` τ, ``forces`` each contact's force; a step of
+        an event that inserts or removes contacts follows the case's contact transition
+        (:mod:`.contact_transitions`)."""
         if self.level != "torque":
             raise ValueError(f"step input: contacts need the torque level, not {self.level!r}")
-        if self.transition == "hqp" and inp.in_transition and (why := contact_change(inp)):
-            return unsupported_result(self.nq, UnsupportedTransitionError(why))
+        event = contact_event(inp) if self.transition != ABRUPT else NO_CONTACT_EVENT
+        if not (event.removed and self.transition == FORCE_RAMP):
+            self._ramp_start.clear()
+        if not event:
+            result = self._solved_contact_step(inp)
+        elif tasks_also_change(inp):
+            result = unsupported_result(
+                self.nq,
+                UnsupportedTransitionError(
+                    f"the event {inp.old} -> {inp.new} changes contacts and tasks at once: "
+                    "a schedule runs them as two events (analyzer.schedule, contact phases)"
+                ),
+            )
+        elif self.transition == FORCE_RAMP:
+            result = self._ramp_step(inp, event)
+        else:
+            result = self._blended_step(inp, event)
+        if result.found:
+            self._last_forces = dict(result.forces)
+        return result
+
+    def _ramp_step(self, inp: StepInput, event: ContactEvent) -> StepResult:
+        """``force_ramp``: the removed contacts' normal-force bound ramped from their force
+        at the event's start (the last solved step's, else the old stack's now) to f_min;
+        inserted contacts are in from the start (:mod:`.contact_transitions`)."""
+        rows = {}
+        for c in event.removed:
+            key = (inp.old, inp.new, c)
+            if key not in self._ramp_start:
+                force = self._last_forces.get(c)
+                if force is None:
+                    old = self._solved_contact_step(replace(inp, new=inp.old))
+                    force = old.forces.get(c, np.zeros(inp.contacts[c].dim))
+                self._ramp_start[key] = normal_force(inp.contacts[c], force)
+            rows[c] = ramped_rows(inp.contacts[c], inp.beta, self._ramp_start[key])
+        return self._solved_contact_step(with_rows(inp, rows), event)
+
+    def _blended_step(self, inp: StepInput, event: ContactEvent) -> StepResult:
+        """``hqp``: the references of the old and the new stack, then the final cascade
+        with each moved contact's rows blended (Kim eq. (11), :mod:`.contact_transitions`)."""
+        refs = {
+            "old stack": self._solved_contact_step(replace(inp, new=inp.old)),
+            "new stack": self._solved_contact_step(replace(inp, old=inp.new)),
+        }
+        count = sum(r.qp_count for r in refs.values())
+        for name, ref in refs.items():
+            if not ref.found:
+                return replace(ref, status=f"{ref.status} (reference: {name})", qp_count=count)
+        x_old, x_new = refs["old stack"], refs["new stack"]
+        rows = {}
+        for c in event.inserted:
+            rows[c] = blended_rows(inp.contacts[c], inp.beta, x_old.command, x_new.forces[c])
+        for c in event.removed:
+            rows[c] = blended_rows(inp.contacts[c], 1.0 - inp.beta, x_new.command, x_old.forces[c])
+        final = self._solved_contact_step(with_rows(inp, rows), event)
+        return replace(
+            final,
+            qp_count=final.qp_count + count,
+            retries=final.retries + sum(r.retries for r in refs.values()),
+        )
+
+    def _solved_contact_step(
+        self, inp: StepInput, event: ContactEvent = NO_CONTACT_EVENT
+    ) -> StepResult:
+        """The contact level and the tasks of ``inp`` solved as one plain plan (the
+        contacts of old ∪ new, each with the rows ``inp`` gives); ``event`` names the
+        moved contacts, for their activations."""
         problem = contact_problem(inp, self.nq, self.unactuated)
         lifted_inp = contact_input(inp, problem)
         compiled, weights = self.plan(lifted_inp)
@@ -571,6 +648,10 @@ class HQPController:
             retries=len(retry),
             torque=problem.torque(x, M, h),
             forces=problem.forces(x),
+            contact_activation={
+                c.name: event.activation(c.name, inp.beta, self.transition)
+                for c in problem.contacts
+            },
         )
 
     @staticmethod
