@@ -117,6 +117,22 @@ class Run:
         return self.data.contacts
 
     @property
+    def com(self) -> np.ndarray | None:
+        """(K, 3) the centre of mass in the world (m) of a run with contacts (logged in
+        ``/analyzer/contacts``), else None."""
+        return getattr(self.data, "com", None)
+
+    @property
+    def support_margin(self) -> np.ndarray:
+        """(K,) signed distance (m) of the CoM's xy to the boundary of the active
+        contacts' support polygon, > 0 inside (the static criterion of
+        :mod:`analyzer.metrics.support`; NaN where no contact is active); (0,) without
+        contacts."""
+        from analyzer.metrics.support import support_margin
+
+        return support_margin(self.data)
+
+    @property
     def solver(self) -> SolverSeries:
         """QP counts, step times, success flags, statuses and cold retries per step."""
         d = self.data
@@ -139,7 +155,9 @@ class Run:
         ``<task>.target[i]``, ``<task>.error[i]``, ``<task>.activation``, ``<task>.level``,
         ``<task>.residual``, ``<task>.truncated_residual``, and per contact task (runs with
         contacts) ``contact.<name>.fx``, ``.fy``, ``.fz`` (N, world axes), a surface
-        contact's ``.tx``, ``.ty``, ``.tz`` (N m) and ``contact.<name>.activation``.
+        contact's ``.tx``, ``.ty``, ``.tz`` (N m), ``contact.<name>.activation``, its
+        frame position ``contact.<name>.px``, ``.py``, ``.pz`` (m, world) and the centre
+        of mass ``com.x``, ``com.y``, ``com.z`` (m, world).
 
         Raises:
             ImportError: pandas is not installed (``pip install "analyzer[dataframe]"``).
@@ -177,6 +195,11 @@ class Run:
             for prefix, arr in parts:
                 cols.update({f"contact.{name}.{prefix}{a}": arr[:, i] for i, a in enumerate("xyz")})
             cols[f"contact.{name}.activation"] = c.activation
+            if c.position is not None:
+                cols.update({f"contact.{name}.p{a}": c.position[:, i] for i, a in enumerate("xyz")})
+        com = getattr(d, "com", None)
+        if com is not None:
+            cols.update({f"com.{a}": com[:, i] for i, a in enumerate("xyz")})
         return pd.DataFrame(cols, index=pd.Index(d.t, name="t"))
 
 

@@ -13,6 +13,8 @@ Euler gives v_{k+1} = v_k + v̇_k dt exactly.
 
 from __future__ import annotations
 
+import json
+import re
 import tomllib
 from pathlib import Path
 
@@ -159,6 +161,126 @@ def test_stand_log_and_metrics_read_back(stand):
     margins = [run.metrics["contacts"]["contacts"][n]["friction_margin_min"] for n in FEET]
     assert min(margins) > 0.0
     np.testing.assert_array_equal(back.data.joint_command, run.command)
+
+
+def _segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    s = np.clip((x - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return float(np.linalg.norm(x - (a + s * (b - a))))
+
+
+def test_stand_positions_and_com_are_pinocchios(stand, pin_solo):
+    """The logged contact positions and CoM are the frame placements and
+    ``pin.centerOfMass`` at the logged q, and read back unchanged."""
+    run, path = stand
+    model, data = pin_solo
+    assert run.com.shape == (STEPS, 3)
+    for k in range(0, STEPS, 50):
+        pin.framesForwardKinematics(model, data, run.q[k])
+        np.testing.assert_allclose(run.com[k], pin.centerOfMass(model, data, run.q[k]), atol=1e-12)
+        for name, frame in FEET.items():
+            foot = data.oMf[model.getFrameId(frame)].translation
+            np.testing.assert_allclose(run.contacts[name].position[k], foot, atol=1e-12)
+    back = analyzer.read_run(path)
+    np.testing.assert_array_equal(back.com, run.com)
+    for name in FEET:
+        np.testing.assert_array_equal(back.contacts[name].position, run.contacts[name].position)
+
+
+def test_stand_support_margin_is_the_distance_to_the_nearest_foot_edge(stand, pin_solo):
+    """Four point feet: the support polygon is the feet's rectangle (FL, FR, HR, HL
+    around it); the margin is the distance from the CoM's xy (Pinocchio) to its nearest
+    edge, the CoM inside (every edge's cross product positive)."""
+    run, _ = stand
+    model, data = pin_solo
+    margin = run.support_margin
+    assert margin.shape == (STEPS,) and np.isfinite(margin).all()
+    order = ["FL_FOOT", "FR_FOOT", "HR_FOOT", "HL_FOOT"]
+    for k in range(0, STEPS, 50):
+        pin.framesForwardKinematics(model, data, run.q[k])
+        c = pin.centerOfMass(model, data, run.q[k])[:2]
+        feet = [data.oMf[model.getFrameId(f)].translation[:2] for f in order]
+        edges = list(zip(feet, feet[1:] + feet[:1], strict=True))
+        crosses = [np.cross(np.append(b - a, 0), np.append(c - a, 0))[2] for a, b in edges]
+        assert max(crosses) < 0 or min(crosses) > 0  # inside (clockwise order here)
+        expected = min(_segment_distance(c, a, b) for a, b in edges)
+        assert margin[k] == pytest.approx(expected, abs=1e-9) and margin[k] > 0.1
+    m = run.metrics["contacts"]
+    assert m["support_margin_min"] == float(margin.min())
+    assert m["support_margin_min_t"] == float(run.t[int(np.argmin(margin))])
+
+
+TOKEN = re.compile(r"\.(\w+)|\[(-?\d+)\]|(\[:\])|\{(\w+)==(?:\"([^\"]*)\"|'([^']*)')\}")
+
+
+def message_path(path: str, message: dict) -> list:
+    """The values of a Foxglove message path (the subset the layouts use: fields,
+    indices, ``[:]`` slices and ``{field=="value"}`` filters) in one decoded message.
+
+    Raises:
+        KeyError, IndexError: a field or index the message does not have.
+    """
+    topic = path.split(".")[0]
+    rest, values, pos = path[len(topic) :], [message], 0
+    while pos < len(rest):
+        m = TOKEN.match(rest, pos)
+        assert m, f"unsupported message path {path!r} at {rest[pos:]!r}"
+        field, index, sliced, key = m.group(1), m.group(2), m.group(3), m.group(4)
+        if field:
+            values = [v[field] for v in values]
+        elif index is not None:
+            values = [v[int(index)] for v in values]
+        elif sliced:
+            values = [e for v in values for e in v]
+        else:
+            wanted = m.group(5) if m.group(5) is not None else m.group(6)
+            values = [v for v in values if v[key] == wanted]
+        pos = m.end()
+    return values
+
+
+def test_message_path_evaluator():
+    msg = {"a": [{"n": "x", "f": [1, 2, 3]}, {"n": 'y"', "f": [4, 5, 6]}], "b": 7}
+    assert message_path("/t.b", msg) == [7]
+    assert message_path('/t.a[:]{n=="x"}.f[2]', msg) == [3]
+    assert message_path("/t.a[:]{n=='y\"'}.f[0]", msg) == [4]
+    assert message_path("/t.a[1].f[-1]", msg) == [6]
+    with pytest.raises(KeyError):
+        message_path("/t.c", msg)
+
+
+def test_run_layout_plots_each_contact_normal_force(stand):
+    """The run folder's layout.json: valid JSON, every panel in the tree, every topic it
+    shows in the run's MCAP (the ``mcap`` reader), every plotted path a number in the
+    messages, one series per contact equal to its logged normal force."""
+    from log_helpers import decoded_messages
+
+    from analyzer.log.layout import CONTACT_FORCE_PANEL
+
+    run, path = stand
+    layout = json.loads((path.parent / "layout.json").read_text())
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(layout["configById"])
+    messages = decoded_messages(path)
+    by_topic: dict[str, list[dict]] = {}
+    for topic, _, m in messages:
+        by_topic.setdefault(topic, []).append(m)
+    for cfg in layout["configById"].values():
+        shown = [cfg.get("topicPath"), cfg.get("topicToRender"), *cfg.get("topics", {})]
+        assert {t for t in shown if t} <= set(by_topic)
+        for p in cfg.get("paths", []):
+            topic = p["value"].split(".")[0]
+            (value,) = message_path(p["value"], by_topic[topic][0])
+            assert isinstance(value, float | int), p["value"]
+    series = layout["configById"][CONTACT_FORCE_PANEL]["paths"]
+    assert [s["label"] for s in series] == list(FEET)
+    contacts = by_topic["/analyzer/contacts"]
+    assert len(contacts) == STEPS
+    for s in series:
+        fz = [message_path(s["value"], m)[0] for m in contacts]
+        np.testing.assert_array_equal(fz, run.contacts[s["label"]].force[:, 2])
 
 
 def test_a_fixed_base_contact_run():
@@ -338,6 +460,12 @@ def test_dataframe_has_the_contact_columns(short_stand):
             df[f"contact.{name}.activation"], run.contacts[name].activation
         )
         assert f"contact.{name}.tx" not in df
+        for i, a in enumerate("xyz"):
+            np.testing.assert_array_equal(
+                df[f"contact.{name}.p{a}"], run.contacts[name].position[:, i]
+            )
+    for i, a in enumerate("xyz"):
+        np.testing.assert_array_equal(df[f"com.{a}"], run.com[:, i])
 
 
 LIFT = ROOT / "cases" / "solo12_lift_foot_abrupt.toml"
@@ -400,6 +528,21 @@ def test_lift_foot_dynamics_residual_and_force_jumps(lift, pin_solo):
 
 
 @pytest.mark.slow
+def test_lift_foot_support_margin(lift):
+    """Positive on three feet (the CoM moved 3 cm towards the FL-FR-HL triangle: about
+    3 cm from its FR-HL edge) and smaller there than on four feet; the minimum of the run
+    is in the 3-foot stance."""
+    t, margin = lift.t, lift.support_margin
+    three = (t > 2.0 - 1e-9) & (t < 4.0 - 1e-9)
+    four = (t >= 1.0) & (t < 2.0 - 1e-9)  # the CoM settled, before the contact is removed
+    assert np.isfinite(margin).all()
+    assert margin[three].min() > 0.02 and margin[three].max() < margin[four].min()
+    m = lift.metrics["contacts"]
+    assert 2.0 - 1e-9 < m["support_margin_min_t"] < 4.0
+    assert m["support_margin_min"] == pytest.approx(margin[three].min(), rel=0, abs=0)
+
+
+@pytest.mark.slow
 def test_g1_single_support():
     """The shipped ``g1_single_support_abrupt`` (1901 steps at 2 ms): two surface contacts,
     the CoM over the left sole, the right contact removed over 2.2-2.9 s while a
@@ -434,3 +577,14 @@ def test_g1_single_support():
     for k in range(0, len(a), 20):
         rnea, r = rnea_residual(run, k, a[k], model, data, soles)
         assert np.abs(r).max() <= 1e-8 * np.abs(rnea).max(), k
+    # the support margin over the left sole alone (0.1 m x 0.05 m, sides along x and y):
+    # the CoM's distance to the rectangle's nearest side, from Pinocchio, inside it
+    margin = run.support_margin
+    for k in np.flatnonzero(removed)[::25]:
+        pin.framesForwardKinematics(model, data, run.q[k])
+        c = pin.centerOfMass(model, data, run.q[k])[:2]
+        p = data.oMf[model.getFrameId("left_ankle_roll_link")].translation[:2]
+        sides = np.array([0.05, 0.025]) - np.abs(c - p)
+        assert sides.min() > 0.0
+        assert margin[k] == pytest.approx(sides.min(), abs=1e-9)
+    assert run.metrics["contacts"]["support_margin_min"] > 0.0

@@ -1,7 +1,8 @@
 """Run logs: ``run.mcap`` for Foxglove (writer, reader, schemas, scene/tf, live view).
 
 Topics, schemas and metadata names are in :mod:`analyzer.log.schemas`; the Foxglove
-layout that shows them is ``analyzer/data/layout.json``.
+layout that shows them is ``analyzer/data/layout.json``, and a run with contacts writes
+its own (:mod:`analyzer.log.layout`: the static one plus its contacts' normal forces).
 """
 
 from analyzer.log.live import LiveView

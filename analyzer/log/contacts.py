@@ -2,7 +2,8 @@
 
 Written by runs with contact tasks only (:data:`analyzer.log.schemas.OPTIONAL_TOPICS`,
 :mod:`analyzer.simulation.contact_columns`); ``null`` numbers read back as NaN, a step
-without a message (a file cut inside a step) as NaN and inactive.
+without a message (a file cut inside a step) as NaN and inactive, and so do the
+``position`` and ``com`` of a file written before they were logged.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ class ContactSeries:
         active: (K,) bool, in the step's stacks.
         activation: (K,) 1 or 0 (abrupt contact changes).
         friction_margin: (K,) ``μ n·f − ‖f_t‖`` in N (NaN where inactive).
+        position: (K, 3) the contact frame's origin in the world, m (active or not);
+            None when not given (NaN when not logged).
     """
 
     force: np.ndarray
@@ -32,6 +35,7 @@ class ContactSeries:
     active: np.ndarray
     activation: np.ndarray
     friction_margin: np.ndarray
+    position: np.ndarray | None = None
 
 
 def _vectors(rows: Iterable[Any]) -> np.ndarray:
@@ -56,5 +60,12 @@ def contact_series(steps: list[dict[str, Any]]) -> dict[str, ContactSeries]:
             active=np.array([bool(r.get("active", False)) for r in recs], dtype=bool),
             activation=np.array([r.get("activation") for r in recs], dtype=float),
             friction_margin=np.array([r.get("friction_margin") for r in recs], dtype=float),
+            position=_vectors(r.get("position") for r in recs),
         )
     return out
+
+
+def com_series(steps: list[dict[str, Any]]) -> np.ndarray:
+    """(K, 3) the centre of mass (world, m) from the ``/analyzer/contacts`` message of
+    each step (NaN for a step without one or a message without ``com``)."""
+    return _vectors(m.get("com") for m in steps)

@@ -36,7 +36,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from analyzer.errors import AnalyzerError
-from analyzer.log.contacts import ContactSeries, contact_series
+from analyzer.log.contacts import ContactSeries, com_series, contact_series
 from analyzer.log.schemas import (
     CASE_METADATA,
     ENVIRONMENT_METADATA,
@@ -119,6 +119,7 @@ class RunData:
         contacts: per contact task, its :class:`ContactSeries` (empty without contacts).
         dynamics_residual: (K,) ``‖M v̇ + h − Sᵀ τ − Σ Jᵀ f‖∞`` of each step (N, N m) of
             a run with contacts, else None (:mod:`analyzer.simulation.contact_columns`).
+        com: (K, 3) the centre of mass in the world (m) of a run with contacts, else None.
     """
 
     path: Path
@@ -143,6 +144,7 @@ class RunData:
     qp_retries: np.ndarray | None = None
     contacts: dict[str, ContactSeries] = field(default_factory=dict)
     dynamics_residual: np.ndarray | None = None
+    com: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -418,6 +420,7 @@ def read_run(path: Path) -> RunData:
         dynamics_residual=(
             _scalars(m.get("dynamics_residual") for m in contact_steps) if contact_msgs else None
         ),
+        com=com_series(contact_steps) if contact_msgs else None,
     )
 
 

@@ -212,10 +212,12 @@ def contacts_schema() -> Schema:
                 **_NUMBER_OR_NULL,
                 "description": "mu n.f - |f_t| in N (null when inactive or failed)",
             },
+            "position": _numbers("Contact frame origin [x, y, z] in the world, m"),
         },
     )
-    contact["required"] = [k for k in contact["properties"] if k != "torque"]
-    return _required(
+    # optional: torque (surface contacts only); position (logs written before it existed)
+    contact["required"] = [k for k in contact["properties"] if k not in ("torque", "position")]
+    schema = _required(
         _obj(
             "analyzer.Contacts",
             "Contact forces at one control step (torque level with contact tasks)",
@@ -228,9 +230,12 @@ def contacts_schema() -> Schema:
                     "description": "|M dv + h - S^T tau - sum J^T f|_inf of the step, N or N m "
                     "(null at a failed step)",
                 },
+                "com": _numbers("Centre of mass [x, y, z] in the world, m"),
             },
         )
     )
+    schema["required"] = [k for k in schema["required"] if k != "com"]  # older logs: none
+    return schema
 
 
 @dataclass(frozen=True)

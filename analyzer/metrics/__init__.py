@@ -20,6 +20,7 @@ from analyzer.metrics.continuity import (
 from analyzer.metrics.failures import failed_steps, qp_retries
 from analyzer.metrics.priority import priority_violation, schedule_in_progress
 from analyzer.metrics.refinement import continuity_order, refinement_orders
+from analyzer.metrics.support import support_margin
 from analyzer.metrics.timing import schedule_qp_counts, timing_metrics, transition_timing
 from analyzer.metrics.violation import violated_levels, violation_metrics
 
@@ -79,6 +80,7 @@ __all__ = [
     "refinement_orders",
     "schedule_events",
     "schedule_qp_counts",
+    "support_margin",
     "timing_metrics",
     "transition_timing",
     "violated_levels",

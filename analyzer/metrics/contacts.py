@@ -9,8 +9,10 @@ active, N; ≥ 0 inside the friction cone), ``normal_force_min`` / ``normal_forc
 ``‖f_k − f_{k−1}‖∞`` (N, world axes) ``inside`` and ``outside`` the event windows, with
 the times ``inside_t`` / ``outside_t`` of their step ``t_k`` (the command jumps'
 definitions of :mod:`analyzer.metrics.continuity`: a jump with a failed step's NaN force
-is ignored; an inactive contact's force is 0, so its removal and return are jumps). None
-where no step gives a number.
+is ignored; an inactive contact's force is 0, so its removal and return are jumps);
+``support_margin_min`` / ``support_margin_min_t``: the smallest signed distance of the
+CoM's ground projection to the support polygon's boundary (m, > 0 inside) and its time,
+the static criterion of :mod:`analyzer.metrics.support`. None where no step gives a number.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from analyzer.metrics.continuity import (
     event_windows,
     inside_windows,
 )
+from analyzer.metrics.support import support_metrics
 
 
 def _extreme(values: np.ndarray, pick: Any) -> float | None:
@@ -71,6 +74,7 @@ def contact_metrics(
     residual = getattr(run, "dynamics_residual", None)
     out: dict[str, Any] = {
         "dynamics_residual_max": None if residual is None else _extreme(residual, np.max),
+        **support_metrics(run),
         "contacts": {},
     }
     for name, c in contacts.items():

@@ -12,7 +12,8 @@ Rooms of the run, in the order data flows:
   and the figures read.
 
 :func:`run_prepared` and :func:`run_case` run a case into ``out_root/<name>/``
-(``run.mcap``, ``metrics.json``, figures) or, with ``out_root=None``, in memory.
+(``run.mcap``, ``metrics.json``, figures; a run with contacts also its Foxglove
+``layout.json``, :mod:`analyzer.log.layout`) or, with ``out_root=None``, in memory.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 from analyzer.case import Case
 from analyzer.errors import RunInterrupted
 from analyzer.fileio import atomic_write_text, naming_file
+from analyzer.log.layout import write_run_layout
 from analyzer.log.lock import run_folder_lock
 from analyzer.simulation.loop import simulate
 from analyzer.simulation.metadata import case_metadata
@@ -58,7 +60,8 @@ def run_metrics(run: Any) -> dict[str, Any]:
 
 
 def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult:
-    """Metrics (and, for a run folder, metrics.json and figures) of a finished run."""
+    """Metrics (and, for a run folder, metrics.json, figures and a run with contacts'
+    Foxglove layout) of a finished run."""
     with np.errstate(all="ignore"):  # metrics of a diverged run: numbers, not warnings
         metrics = run_metrics(result.run)
     metrics["wall_time_s"] = result.wall_time_s
@@ -72,6 +75,7 @@ def _finish(result: RunResult, out_dir: Path | None, figures: bool) -> RunResult
         atomic_write_text(
             out_dir / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True) + "\n"
         )
+        write_run_layout(out_dir, list(result.run.contacts))  # runs with contacts only
         if figures and result.run.steps:
             from analyzer.report import write_figures
 

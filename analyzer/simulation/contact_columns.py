@@ -1,5 +1,6 @@
-"""The contact columns of a run's record: each contact's force, activity and friction
-margin, and the dynamics residual of the step (``/analyzer/contacts``).
+"""The contact columns of a run's record: each contact's force, activity, friction
+margin and position, the dynamics residual and the centre of mass of the step
+(``/analyzer/contacts``).
 
 Per step and contact (case order): ``force`` (world axes, N; a surface contact's wrench
 adds the ``torque`` about the frame origin, N m), ``active`` (in the step's stacks, old
@@ -11,6 +12,11 @@ The dynamics residual of the step is ``‖M v̇ + h − Sᵀ τ − Σ J_iᵀ f_
 M, h and the Jacobians of the loop's task Function at the step's state, v̇ the
 controller's command, τ the logged torque and f the logged forces: a whole-body number
 (the QP's contact level holds these rows), not one per contact.
+
+Each contact's ``position`` is its frame origin in the world (m) at the step's state, all
+contacts, active or not: the first 3 numbers of the contact task's value (the task
+columns of the step, stored before these). The ``com`` is the robot's centre of mass
+(world, m) at that state, from the model's compiled ``com()`` (``Setup.com``).
 
 A failed step (the fallback's v̇ and τ, :mod:`analyzer.simulation.fallback`) has no
 solved forces: they and the residual are NaN (logged as null).
@@ -64,6 +70,11 @@ class ContactColumns:
 
     def __init__(self, record: Any) -> None:
         self.record = record
+        index = {n: i for i, n in enumerate(record.names)}
+        # record columns of each contact task's value that hold its frame position
+        self.position_cols = np.array(
+            [record.dims[index[n]].start + np.arange(3) for n in record.contact_names], dtype=int
+        ).reshape(-1, 3)
 
     def store(
         self,
@@ -75,11 +86,15 @@ class ContactColumns:
         h: np.ndarray,
         dv: np.ndarray,
         tau: np.ndarray,
+        com: np.ndarray | None = None,
     ) -> None:
         """Row k: ``rows`` the step's ContactRows by name, ``forces`` the solved forces
         of the active contacts (None: a failed step), ``dv`` and ``tau`` the applied
-        v̇ (nv) and τ (actuated joints)."""
+        v̇ (nv) and τ (actuated joints), ``com`` the centre of mass at the step's state
+        (m; None: not known, NaN). The task columns of row k are stored already."""
         rec = self.record
+        rec.contact_position[k] = rec.values[k, self.position_cols]
+        rec.com[k] = np.nan if com is None else com
         applied = []
         for i, (name, d) in enumerate(zip(rec.contact_names, rec.contact_dims, strict=True)):
             active = in_stacks(name, stacks)

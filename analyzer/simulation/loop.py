@@ -44,7 +44,8 @@ controller gets the rows and ``StepInput.contacts`` (:func:`analyzer.tasks.model
 contact_rows`; the HQP binds no compiled step then), its ``StepResult.torque`` is the
 logged command (the actuated joints' τ) while u, its v̇, drives the plant
 (:mod:`analyzer.simulation.integrators`), and each step's forces, activity and dynamics
-residual go to the record (:mod:`analyzer.simulation.contact_columns`).
+residual, the contact frames' positions and the CoM go to the record
+(:mod:`analyzer.simulation.contact_columns`).
 
 Size: the stages are the methods of one class, each short; the contact parts sit in the
 stages they belong to (rows in, τ out, the record), so the module is over 450 lines.
@@ -172,6 +173,7 @@ class ClosedLoop:
         # the logged command: nv numbers, the actuated joints' τ at the torque level
         self.nu = len(model.joint_names) if self.torque and model.floating else model.nv
         self.contacts = tuple(getattr(setup, "contacts", ()))
+        self.com = getattr(setup, "com", None)  # the compiled CoM of a case with contacts
         self.envelope = Envelope.of(model, case.joint_margin, case.velocity_factor)
         dims = {lay.name: lay.rows.stop - lay.rows.start for lay in setup.layouts}
         self.record = RunRecord(
@@ -335,7 +337,8 @@ class ClosedLoop:
         if self.contacts:
             forces = solved.result.forces if ok else None
             rows = solved.contacts or {}
-            self.contact_columns.store(k, rows, forces, stacks, out.M, out.h, u, cmd)
+            com = None if self.com is None else self.com(q)[0]
+            self.contact_columns.store(k, rows, forces, stacks, out.M, out.h, u, cmd, com)
 
     def conclude(self, k: int, t: float, solved: Solved, ok: bool) -> bool:
         """Flag and count step k (stored already), log its retries and failure; True when

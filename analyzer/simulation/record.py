@@ -48,7 +48,9 @@ class RunRecord:
         nv: length of dq (default ``nq``: a fixed base).
         nu: length of the logged command (default ``nv``; the actuated joints' τ at the
             torque level on a floating base).
-        contacts: (name, 3 or 6) of every contact task, case order: force columns
+        contacts: (name, 3 or 6) of every contact task, case order: force columns,
+            frame positions (``contact_position``, (capacity, contacts, 3), world, m) and
+            the centre of mass (``com``, (capacity, 3), world, m)
             (:mod:`analyzer.simulation.contact_columns`, ``/analyzer/contacts``).
     """
 
@@ -116,6 +118,8 @@ class RunRecord:
         self.contact_activation = np.full((capacity, nc), np.nan)
         self.friction_margin = np.full((capacity, nc), np.nan)
         self.dynamics_residual = np.full(capacity, np.nan)
+        self.contact_position = np.full((capacity, nc, 3), np.nan)
+        self.com = np.full((capacity, 3), np.nan)
         self.events: list[LoggedEvent] = []
         self._stack_lists: dict[Stack, list[list[str]]] = {}
 
@@ -222,8 +226,13 @@ class RunRecord:
                 entry["active"] = bool(self.contact_active[k, i])
                 entry["activation"] = float(self.contact_activation[k, i])
                 entry["friction_margin"] = float(self.friction_margin[k, i])
+                entry["position"] = self.contact_position[k, i].tolist()
                 entries.append(entry)
-            yield {"contacts": entries, "dynamics_residual": float(self.dynamics_residual[k])}
+            yield {
+                "contacts": entries,
+                "dynamics_residual": float(self.dynamics_residual[k]),
+                "com": self.com[k].tolist(),
+            }
 
     def contact_series(self, k: int) -> dict[str, ContactSeries]:
         """The first ``k`` steps of every contact's columns, by name (views)."""
@@ -236,6 +245,7 @@ class RunRecord:
                 self.contact_active[:k, i],
                 self.contact_activation[:k, i],
                 self.friction_margin[:k, i],
+                self.contact_position[:k, i],
             )
         return out
 
@@ -280,4 +290,5 @@ class RunRecord:
             joint_names=logged_joint_names(case),  # as the reader names them
             contacts=self.contact_series(k),
             dynamics_residual=self.dynamics_residual[:k] if self.contact_names else None,
+            com=self.com[:k] if self.contact_names else None,
         )

@@ -56,6 +56,8 @@ class Setup:
         q0, dq0: the initial state (nq and nv numbers, :func:`analyzer.case.initial_state`).
         integrate: the compiled ``(q, v, dt) -> q ⊕ v dt`` of a floating base (the model's
             ``integrate()``, SE(3) for the base), None on a fixed base (q + v dt there).
+        com: the compiled ``q -> c`` centre of mass (world, m; the model's ``com()``) of a
+            case with contacts (logged in ``/analyzer/contacts``), else None.
     """
 
     case: Case
@@ -70,6 +72,7 @@ class Setup:
     q0: np.ndarray | None = None
     dq0: np.ndarray | None = None
     integrate: CompiledEvaluator | None = None
+    com: CompiledEvaluator | None = None
 
     @property
     def layouts(self) -> tuple[TaskLayout, ...]:
@@ -237,6 +240,7 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
         integrate=(
             CompiledEvaluator(maybe_compile(model.integrate(), codegen)) if model.floating else None
         ),
+        com=CompiledEvaluator(maybe_compile(model.com(), codegen)) if contacts else None,
     )
 
 
