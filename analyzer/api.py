@@ -112,7 +112,7 @@ class Run:
     def contacts(self) -> Mapping[str, Any]:
         """Per contact task (a torque-level run with contacts; empty otherwise): ``force``
         (K, 3) in world axes (N), ``torque`` (K, 3) of a surface contact (N m) or None,
-        ``active`` (K,) bool, ``activation`` (K,) 1 or 0, ``friction_margin`` (K,) N
+        ``active`` (K,) bool, ``activation`` (K,) in [0, 1], ``friction_margin`` (K,) N
         (:class:`analyzer.log.reader.ContactSeries`)."""
         return self.data.contacts
 

@@ -138,6 +138,31 @@ def continuity_order(run: Any, metrics: Mapping[str, Any], stat: str = "min") ->
     return float(ORDER_STATS[stat](orders))
 
 
+def contact_continuity_order(
+    run: Any, metrics: Mapping[str, Any], contact: str | None = None, stat: str = "min"
+) -> float:
+    """``stat`` (min or max) over the event windows of the step refinement order of the
+    largest jump of a contact's force (``contact``; every contact when None):
+    ``continuity.refinement.contacts`` of :func:`analyzer.reproduce.add_refinement`.
+
+    Raises:
+        KeyError: no refinement of the contact forces (a run without contacts, or not
+            run by ``analyzer reproduce``), or no contact named ``contact``.
+        ValueError: no window has an order, or ``stat`` is not min or max.
+    """
+    if stat not in ORDER_STATS:
+        raise ValueError(f"stat {stat!r}: expected one of {sorted(ORDER_STATS)}")
+    refinement = metrics.get("continuity", {}).get("refinement") or {}
+    forces = refinement.get("contacts")
+    if forces is None:
+        raise KeyError("continuity.refinement.contacts (contact forces at dt/2)")
+    names = [contact] if contact is not None else sorted(forces)
+    orders = [w["order"] for n in names for w in forces[n] if w.get("order") is not None]
+    if not orders:
+        raise ValueError("no event window with a contact-force continuity order")
+    return float(ORDER_STATS[stat](orders))
+
+
 QUANTITIES: dict[str, Callable[..., Any]] = {
     "max_abs_joint_deg": max_abs_joint_deg,
     "joint_range_deg": joint_range_deg,
@@ -150,9 +175,10 @@ QUANTITIES: dict[str, Callable[..., Any]] = {
     "max_abs_joint_velocity": max_abs_joint_velocity,
     "metric": metric,
     "continuity_order": continuity_order,
+    "contact_continuity_order": contact_continuity_order,
 }
 
-METRICS_ONLY = frozenset({"metric", "continuity_order"})
+METRICS_ONLY = frozenset({"metric", "continuity_order", "contact_continuity_order"})
 """Quantities of the metrics dict alone: re-measured when the metrics grow (refinement)."""
 
 
@@ -180,6 +206,10 @@ _LABELS: dict[str, Callable[[Mapping[str, Any]], str]] = {
     "max_abs_joint_velocity": lambda a: f"max |dq{a['joint'] + 1}|",
     "metric": lambda a: a["path"],
     "continuity_order": lambda a: f"continuity order ({a.get('stat', 'min')} over events)",
+    "contact_continuity_order": lambda a: (
+        f"force continuity order of {a.get('contact') or 'every contact'} "
+        f"({a.get('stat', 'min')} over events)"
+    ),
 }
 """Short name of each quantity in a written-out criterion (joints 1-based as in papers)."""
 
@@ -364,7 +394,7 @@ def judge_all(
     return out
 
 
-REFINEMENT_QUANTITIES = ("continuity_order",)
+REFINEMENT_QUANTITIES = ("continuity_order", "contact_continuity_order")
 """Quantities measured only with the runs at dt/2 (``analyzer reproduce`` without
 ``--no-refine``)."""
 

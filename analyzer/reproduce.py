@@ -278,6 +278,7 @@ def _run_one(
         "steps": res.steps,
         "t": run.t,
         "command": run.command,
+        "forces": {name: c.force for name, c in (getattr(run, "contacts", None) or {}).items()},
     }
 
 
@@ -317,7 +318,9 @@ def add_refinement(
 
     Args:
         metrics_file: the ``metrics.json`` of the run at dt (rewritten).
-        coarse, fine: ``t`` (s) and ``command`` arrays of the runs at dt and dt/2.
+        coarse, fine: ``t`` (s) and ``command`` arrays of the runs at dt and dt/2, and
+            ``forces`` (each contact's (K, 3) force, N; optional): with contacts the
+            refinement also gets ``contacts.<name>``, the same orders of each force.
         dt: control period of the run at dt (s).
 
     Returns:
@@ -336,6 +339,12 @@ def add_refinement(
             coarse["t"], coarse["command"], fine["t"], fine["command"], windows
         ),
     }
+    forces = coarse.get("forces") or {}
+    if forces:
+        metrics["continuity"]["refinement"]["contacts"] = {
+            name: refinement_orders(coarse["t"], f, fine["t"], fine["forces"][name], windows)
+            for name, f in forces.items()
+        }
     metrics["paper_claims"] = remeasure_claims(metrics.get("paper_claims", []), metrics)
     atomic_write_text(metrics_file, json.dumps(metrics, indent=2, sort_keys=True) + "\n")
     return metrics

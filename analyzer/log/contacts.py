@@ -24,7 +24,7 @@ class ContactSeries:
         torque: (K, 3) a surface contact's torque about the frame origin, N m; None for
             a point contact.
         active: (K,) bool, in the step's stacks.
-        activation: (K,) 1 or 0 (abrupt contact changes).
+        activation: (K,) in [0, 1] (the contact transition's; 1 or 0 outside transitions).
         friction_margin: (K,) ``μ n·f − ‖f_t‖`` in N (NaN where inactive).
         position: (K, 3) the contact frame's origin in the world, m (active or not);
             None when not given (NaN when not logged).

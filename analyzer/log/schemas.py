@@ -207,7 +207,10 @@ def contacts_schema() -> Schema:
                 "Surface contact only: torque about the frame origin, world axes, N m"
             ),
             "active": _bool("True when the contact is in the stack at this step"),
-            "activation": {**_NUMBER_OR_NULL, "description": "1 in the stack, 0 out (abrupt)"},
+            "activation": {
+                **_NUMBER_OR_NULL,
+                "description": "Contact activation in [0, 1] (β or 1 − β in a transition)",
+            },
             "friction_margin": {
                 **_NUMBER_OR_NULL,
                 "description": "mu n.f - |f_t| in N (null when inactive or failed)",

@@ -4,9 +4,10 @@ margin and position, the dynamics residual and the centre of mass of the step
 
 Per step and contact (case order): ``force`` (world axes, N; a surface contact's wrench
 adds the ``torque`` about the frame origin, N m), ``active`` (in the step's stacks, old
-or new: the controller's active contacts), ``activation`` (1 or 0: contacts change
-abruptly) and the friction margin ``μ n·f − ‖f − (n·f) n‖`` (N; > 0 strictly inside the
-cone; NaN for an inactive contact). A contact not in the stack carries no force (zeros).
+or new: the controller's active contacts), ``activation`` (in [0, 1]: the controller's,
+β or 1 − β through a contact transition, else 1 when active, 0 when not) and the
+friction margin ``μ n·f − ‖f − (n·f) n‖`` (N; > 0 strictly inside the cone; NaN for an
+inactive contact). A contact not in the stack carries no force (zeros).
 
 The dynamics residual of the step is ``‖M v̇ + h − Sᵀ τ − Σ J_iᵀ f_i‖∞`` (N or N m) with
 M, h and the Jacobians of the loop's task Function at the step's state, v̇ the
@@ -87,11 +88,14 @@ class ContactColumns:
         dv: np.ndarray,
         tau: np.ndarray,
         com: np.ndarray | None = None,
+        activation: Mapping[str, float] | None = None,
     ) -> None:
         """Row k: ``rows`` the step's ContactRows by name, ``forces`` the solved forces
         of the active contacts (None: a failed step), ``dv`` and ``tau`` the applied
         v̇ (nv) and τ (actuated joints), ``com`` the centre of mass at the step's state
-        (m; None: not known, NaN). The task columns of row k are stored already."""
+        (m; None: not known, NaN), ``activation`` the controller's contact activations
+        (``StepResult.contact_activation``; a contact it does not name: 1 when active, else
+        0). The task columns of row k are stored already."""
         rec = self.record
         rec.contact_position[k] = rec.values[k, self.position_cols]
         rec.com[k] = np.nan if com is None else com
@@ -99,7 +103,8 @@ class ContactColumns:
         for i, (name, d) in enumerate(zip(rec.contact_names, rec.contact_dims, strict=True)):
             active = in_stacks(name, stacks)
             rec.contact_active[k, i] = active
-            rec.contact_activation[k, i] = 1.0 if active else 0.0
+            given = (activation or {}).get(name)
+            rec.contact_activation[k, i] = (1.0 if active else 0.0) if given is None else given
             if forces is None:
                 rec.forces[k, d] = np.nan
                 continue

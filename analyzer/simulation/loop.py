@@ -338,7 +338,10 @@ class ClosedLoop:
             forces = solved.result.forces if ok else None
             rows = solved.contacts or {}
             com = None if self.com is None else self.com(q)[0]
-            self.contact_columns.store(k, rows, forces, stacks, out.M, out.h, u, cmd, com)
+            activation = solved.result.contact_activation
+            self.contact_columns.store(
+                k, rows, forces, stacks, out.M, out.h, u, cmd, com, activation
+            )
 
     def conclude(self, k: int, t: float, solved: Solved, ok: bool) -> bool:
         """Flag and count step k (stored already), log its retries and failure; True when
