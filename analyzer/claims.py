@@ -103,10 +103,15 @@ def max_abs_command(run: Any, metrics: Mapping[str, Any], joint: int | None = No
 
 
 def metric(run: Any, metrics: Mapping[str, Any], path: str) -> Any:
-    """A value of the metrics dict by dotted path, e.g. ``continuity.jump_ratio``."""
+    """A value of the metrics dict by dotted path, e.g. ``continuity.jump_ratio``; a part
+    that is an integer indexes a list (``continuity.events.0.max_jump``)."""
     value: Any = metrics
     for part in path.split("."):
-        value = value[part]
+        value = (
+            value[int(part)]
+            if isinstance(value, list) and part.lstrip("-").isdigit()
+            else value[part]
+        )
     return value
 
 

@@ -7,9 +7,11 @@ Jacobians, :mod:`analyzer.simulation.contact_columns`); ``contacts.<name>``: per
 active, N; ≥ 0 inside the friction cone), ``normal_force_min`` / ``normal_force_max``
 (world z component, N), ``active_steps`` and ``max_force_jump``: the largest
 ``‖f_k − f_{k−1}‖∞`` (N, world axes) ``inside`` and ``outside`` the event windows, with
-the times ``inside_t`` / ``outside_t`` of their step ``t_k`` (the command jumps'
-definitions of :mod:`analyzer.metrics.continuity`: a jump with a failed step's NaN force
-is ignored; an inactive contact's force is 0, so its removal and return are jumps);
+the times ``inside_t`` / ``outside_t`` of their step ``t_k``, and per window ``events``
+(``t``, ``label``, ``max_jump``, ``max_jump_t``, in the order of ``continuity.events``)
+(the command jumps' definitions of :mod:`analyzer.metrics.continuity`: a jump with a
+failed step's NaN force is ignored; an inactive contact's force is 0, so its removal and
+return are jumps);
 ``support_margin_min`` / ``support_margin_min_t``: the smallest signed distance of the
 CoM's ground projection to the support polygon's boundary (m, > 0 inside) and its time,
 the static criterion of :mod:`analyzer.metrics.support`. None where no step gives a number.
@@ -29,6 +31,7 @@ from analyzer.metrics.continuity import (
     command_jumps,
     event_windows,
     inside_windows,
+    jumps_in_window,
 )
 from analyzer.metrics.support import support_metrics
 
@@ -53,7 +56,19 @@ def max_force_jump(
     inside = inside_windows(t, windows)
     top_in, t_in = argmax_jump(t, jumps, inside)
     top_out, t_out = argmax_jump(t, jumps, ~inside)
-    return {"inside": top_in, "inside_t": t_in, "outside": top_out, "outside_t": t_out}
+    events = []
+    for w in windows:
+        top, top_t = argmax_jump(t, jumps, jumps_in_window(t, w))
+        events.append(
+            {"t": json_float(w.t), "label": w.label, "max_jump": top, "max_jump_t": top_t}
+        )
+    return {
+        "inside": top_in,
+        "inside_t": t_in,
+        "outside": top_out,
+        "outside_t": t_out,
+        "events": events,
+    }
 
 
 def contact_metrics(
