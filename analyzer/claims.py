@@ -1,5 +1,9 @@
 """Paper claims: quantities measured on a run to set beside what a paper reports.
 
+Size: the registry of quantities (one small pure function each, with its label) and the
+validation and judging of the claims that name them; they change together when a
+quantity is added, so they stay in one module.
+
 A case lists its claims in its ``[paper]`` table::
 
     [paper]
@@ -168,6 +172,20 @@ def contact_continuity_order(
     return float(ORDER_STATS[stat](orders))
 
 
+def contact_normal_force_error(run: Any, metrics: Mapping[str, Any], value: float) -> float:
+    """Largest ``|f_z − value|`` (N) over every contact and every step where it is active
+    (world z: the normal of a flat ground), e.g. ``value = m g / 4`` for four feet at rest.
+
+    Raises:
+        ValueError: the run has no active contact.
+    """
+    errors = [np.abs(c.force[c.active, 2] - float(value)) for c in (run.contacts or {}).values()]
+    errors = [e for e in errors if e.size]
+    if not errors:
+        raise ValueError("no active contact in the run")
+    return float(np.nanmax(np.concatenate(errors)))
+
+
 QUANTITIES: dict[str, Callable[..., Any]] = {
     "max_abs_joint_deg": max_abs_joint_deg,
     "joint_range_deg": joint_range_deg,
@@ -181,6 +199,7 @@ QUANTITIES: dict[str, Callable[..., Any]] = {
     "metric": metric,
     "continuity_order": continuity_order,
     "contact_continuity_order": contact_continuity_order,
+    "contact_normal_force_error": contact_normal_force_error,
 }
 
 METRICS_ONLY = frozenset({"metric", "continuity_order", "contact_continuity_order"})
@@ -211,6 +230,7 @@ _LABELS: dict[str, Callable[[Mapping[str, Any]], str]] = {
     "max_abs_joint_velocity": lambda a: f"max |dq{a['joint'] + 1}|",
     "metric": lambda a: a["path"],
     "continuity_order": lambda a: f"continuity order ({a.get('stat', 'min')} over events)",
+    "contact_normal_force_error": lambda a: f"max |f_z - {a['value']:g} N| over the contacts",
     "contact_continuity_order": lambda a: (
         f"force continuity order of {a.get('contact') or 'every contact'} "
         f"({a.get('stat', 'min')} over events)"

@@ -3,11 +3,12 @@ margin and position, the dynamics residual and the centre of mass of the step
 (``/analyzer/contacts``).
 
 Per step and contact (case order): ``force`` (world axes, N; a surface contact's wrench
-adds the ``torque`` about the frame origin, N m), ``active`` (in the step's stacks, old
-or new: the controller's active contacts), ``activation`` (in [0, 1]: the controller's,
-β or 1 − β through a contact transition, else 1 when active, 0 when not) and the
-friction margin ``μ n·f − ‖f − (n·f) n‖`` (N; > 0 strictly inside the cone; NaN for an
-inactive contact). A contact not in the stack carries no force (zeros).
+adds the ``torque`` about the frame origin, N m), ``active`` (the controller's active
+contacts, ``StepResult.contact_activation``; without it, in the step's stacks, old or
+new), ``activation`` (in [0, 1]: the controller's, β or 1 − β through a contact
+transition, else 1 when active, 0 when not) and the friction margin
+``μ n·f − ‖f − (n·f) n‖`` (N; > 0 strictly inside the cone; NaN for an inactive contact).
+A contact not in the stack carries no force (zeros).
 
 The dynamics residual of the step is ``‖M v̇ + h − Sᵀ τ − Σ J_iᵀ f_i‖∞`` (N or N m) with
 M, h and the Jacobians of the loop's task Function at the step's state, v̇ the
@@ -101,7 +102,7 @@ class ContactColumns:
         rec.com[k] = np.nan if com is None else com
         applied = []
         for i, (name, d) in enumerate(zip(rec.contact_names, rec.contact_dims, strict=True)):
-            active = in_stacks(name, stacks)
+            active = name in activation if activation else in_stacks(name, stacks)
             rec.contact_active[k, i] = active
             given = (activation or {}).get(name)
             rec.contact_activation[k, i] = (1.0 if active else 0.0) if given is None else given

@@ -558,7 +558,9 @@ class HQPController:
         (:mod:`.contact_transitions`)."""
         if self.level != "torque":
             raise ValueError(f"step input: contacts need the torque level, not {self.level!r}")
-        event = contact_event(inp) if self.transition != ABRUPT else NO_CONTACT_EVENT
+        if self.transition == ABRUPT and inp.in_transition:
+            inp = replace(inp, old=inp.new)  # contacts change with the tasks, at once
+        event = contact_event(inp)
         if not (event.removed and self.transition == FORCE_RAMP):
             self._ramp_start.clear()
         if not event:
