@@ -200,3 +200,24 @@ def test_shipped_sweeps_expand_and_their_cases_exist():
         assert len(combos) >= 4
         for c in combos:
             spec.case.with_values(c.values)  # every combination reads as a case
+
+
+def test_contact_sweep_reads_its_own_base_case_with_room_for_every_duration():
+    """The base case comes from sweeps/cases/ (a path relative to the sweep file), is no sweep
+    itself, and every removal (two phases of the entry's duration for force_ramp and hqp,
+    one event for abrupt) ends at least 1 s before the run does."""
+    from analyzer.metrics.continuity import schedule_events
+
+    spec = load_spec("contact_transition_duration")
+    base = ROOT / "sweeps" / "cases" / "solo12_release_foot.toml"
+    assert spec.case.file.resolve() == base and spec.case.name == base.stem
+    assert resolve_sweep_path(base) is None and not (ROOT / "cases" / base.name).exists()
+    combos = expand(spec)
+    assert len(combos) == 12
+    for combo in combos:
+        case = spec.case.with_values(combo.values)
+        d = combo.values["schedule.1.duration"]
+        events = schedule_events(case.raw, case.file)
+        phases = 1 if combo.values["transition"] == "abrupt" else 2
+        assert [e.t for e in events] == pytest.approx([2.0 + i * d for i in range(phases)])
+        assert max(e.end for e in events) <= case.raw["duration"] - 1.0 + 1e-9

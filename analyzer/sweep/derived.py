@@ -5,7 +5,13 @@
 * ``sweep.priority_violation_max``: max over tasks of ``priority_violation.<task>.max``;
 * ``sweep.tracking.<task>.rms`` / ``.max`` (:func:`analyzer.metrics.tracking.tracking_error`,
   from the run's log) and ``sweep.tracking_rms_mean``: the mean over tasks of the RMS;
-* ``sweep.median_step_time_s``: ``timing.median_s`` (a timing column).
+* ``sweep.median_step_time_s``: ``timing.median_s`` (a timing column);
+* ``sweep.contact_force_jump_max``: the largest contact force jump ‖f_k − f_{k−1}‖∞ inside
+  the event windows, over contacts (max over ``contacts.contacts.<name>.max_force_jump.inside``,
+  :mod:`analyzer.metrics.contacts`; N; None without contacts);
+* ``sweep.moved_contact_force_jump``: the same over the *moved* contacts only, those a
+  schedule event inserts or removes (a contact name in one of the ``old`` / ``new`` stacks
+  of a ``schedule_events`` entry and not in the other; N; None when no contact moves).
 """
 
 from __future__ import annotations
@@ -21,13 +27,28 @@ MAIN_METRICS: tuple[tuple[str, str], ...] = (
     ("sweep.priority_violation_max", "priority violation (max over tasks)"),
     ("sweep.tracking_rms_mean", "tracking error (RMS, mean over tasks)"),
     ("sweep.median_step_time_s", "median step time [s]"),
+    ("sweep.contact_force_jump_max", "contact force jump in windows [N]"),
 )
-"""The metrics plotted against each swept numeric key: (column, axis label)."""
+"""The metrics plotted against each swept numeric key: (column, axis label); the report
+draws those with a number in some row (a sweep without contacts has no contact panel)."""
 
 
 def _max(values: list[Any]) -> float | None:
     numbers = [float(v) for v in values if isinstance(v, int | float) and not isinstance(v, bool)]
     return max(numbers) if numbers else None
+
+
+def _stack_names(stack: Any) -> set[str]:
+    return {name for level in stack or [] for name in level}
+
+
+def moved_contacts(metrics: Mapping[str, Any]) -> set[str]:
+    """The contacts of ``metrics`` that a schedule event inserts or removes."""
+    contacts = set((metrics.get("contacts") or {}).get("contacts") or {})
+    moved: set[str] = set()
+    for ev in metrics.get("schedule_events") or []:
+        moved |= _stack_names(ev.get("old")) ^ _stack_names(ev.get("new"))
+    return contacts & moved
 
 
 def derived_columns(metrics: Mapping[str, Any], tracking: Mapping[str, Any]) -> dict[str, Any]:
@@ -41,10 +62,15 @@ def derived_columns(metrics: Mapping[str, Any], tracking: Mapping[str, Any]) -> 
     violations = metrics.get("priority_violation") or {}
     rms = [v.get("rms") for v in tracking.values()]
     rms_numbers = [float(r) for r in rms if r is not None]
+    contacts = (metrics.get("contacts") or {}).get("contacts") or {}
+    force_jump = {n: (c.get("max_force_jump") or {}).get("inside") for n, c in contacts.items()}
+    moved = moved_contacts(metrics)
     return {
         "sweep.window_max_jump": _max([e.get("max_jump") for e in events]),
         "sweep.priority_violation_max": _max([v.get("max") for v in violations.values()]),
         "sweep.tracking_rms_mean": sum(rms_numbers) / len(rms_numbers) if rms_numbers else None,
         "sweep.median_step_time_s": (metrics.get("timing") or {}).get("median_s"),
+        "sweep.contact_force_jump_max": _max(list(force_jump.values())),
+        "sweep.moved_contact_force_jump": _max([force_jump[n] for n in sorted(moved)]),
         **flatten(tracking, "sweep.tracking."),
     }

@@ -2,19 +2,23 @@
 
 For each swept key whose values are numbers (at least two distinct), one PNG
 ``<key>.png`` with one panel per main metric (:data:`analyzer.sweep.derived.MAIN_METRICS`)
-against that key, one line per combination of the other (varying) keys. An axis is
-logarithmic when its positive values span a decade or more; the x axis also when the swept
-values are a geometric progression (``dt`` halved twice), so a power law is a line. Each
-line of a panel has its own colour, hollow marker and dash (:func:`line_style`), and a
-panel whose lines draw the same curve (:func:`coinciding`) says so above it
-(``idv = hqp = linear (lines coincide)``): methods that give the same numbers do not hide
-one another.
+that has a number in some row (:func:`shown_metrics`: a sweep without contacts has no
+contact force panel) against that key, one line per combination of the other (varying)
+keys. An axis is logarithmic when its positive values span a decade or more; the x axis
+also when the swept values are a geometric progression (``dt`` halved twice), so a power
+law is a line. Each line of a panel has its own colour, hollow marker and dash
+(:func:`line_style`), and a panel whose lines draw the same curve (:func:`coinciding`)
+says so above it (``idv = hqp = linear (lines coincide)``): methods that give the same
+numbers do not hide one another.
 
-``SWEEP.md`` holds the table (swept keys, status, main metrics; every column is in
-``sweep.csv``), the figures and, per line of the largest in-window jump, its log-log
+``SWEEP.md`` holds the table (swept keys, status, the shown main metrics; every column is
+in ``sweep.csv``), the figures and, per line of the largest in-window jump, its log-log
 slope (least squares of log jump on log key). On a ``dt`` sweep the slope is about 1 for
 a continuous transition (the jump per step shrinks with the period) and about 0 for an
-abrupt one.
+abrupt one. With contacts, the same slopes of the largest contact force jump
+(:data:`SLOPE_METRICS`): against a transition duration about −1 for a continuous
+transition (the force changes by O(dt / duration) per step) and 0 for a jump that does
+not shrink with the duration.
 """
 
 from __future__ import annotations
@@ -39,6 +43,19 @@ from analyzer.sweep.spec import SweepSpec, describe, split_key
 from analyzer.sweep.table import STATUSES
 
 SLOPE_METRIC = "sweep.window_max_jump"
+SLOPE_METRICS: tuple[tuple[str, str], ...] = (
+    (
+        SLOPE_METRIC,
+        "s = 1 on a dt sweep for a continuous transition, 0 for an abrupt one",
+    ),
+    (
+        "sweep.contact_force_jump_max",
+        "s = −1 on a duration sweep for a continuous transition, 0 for a jump that does "
+        "not shrink with the duration",
+    ),
+)
+"""The metrics whose log-log slope against each figure's key ``SWEEP.md`` lists (those
+shown, :func:`shown_metrics`): (column, reading of the slope)."""
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 """Marker of each line of a panel (hollow, so markers at the same point all show)."""
 COINCIDE_TOL = 0.01
@@ -50,6 +67,15 @@ def _number(v: Any) -> float | None:
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         return None
     return float(v)
+
+
+def shown_metrics(rows: Sequence[Mapping[str, Any]]) -> tuple[tuple[str, str], ...]:
+    """The main metrics (:data:`MAIN_METRICS`) with a finite number in at least one row;
+    all of them when none has one (every panel then says "no values")."""
+    shown = tuple(
+        (m, label) for m, label in MAIN_METRICS if any(_number(r.get(m)) is not None for r in rows)
+    )
+    return shown or MAIN_METRICS
 
 
 def numeric_keys(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -204,13 +230,15 @@ def key_figure(
     title: str,
     partners: Sequence[str] = (),
 ) -> Path:
-    """The main metrics against ``key`` (one panel each), one line per other combination."""
-    n = len(MAIN_METRICS)
+    """The shown main metrics (:func:`shown_metrics`) against ``key`` (one panel each), one
+    line per other combination."""
+    metrics = shown_metrics(rows)
+    n = len(metrics)
     fig = Figure(figsize=(11.0, 2.6 * math.ceil(n / 2) + 0.6), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     fig.suptitle(title)
     xs_all = [float(r[key]) for r in rows]
-    for i, (metric, label) in enumerate(MAIN_METRICS):
+    for i, (metric, label) in enumerate(metrics):
         ax = fig.add_subplot(math.ceil(n / 2), 2, i + 1)
         ax.grid(True, alpha=0.3, which="both")
         data = lines(key, keys, rows, metric, partners)
@@ -234,7 +262,7 @@ def key_figure(
 
 
 def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    metrics = [m for m, _ in MAIN_METRICS]
+    metrics = [m for m, _ in shown_metrics(rows)]
     head = ["run", *keys, "status", *metrics, "failed_steps.count"]
     cells = []
     for r in rows:
@@ -245,6 +273,28 @@ def _table(keys: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> list[str]:
         row += [format_number(r.get(m)) for m in [*metrics, "failed_steps.count"]]
         cells.append(row)
     return table([f"`{h}`" for h in head], cells).splitlines()
+
+
+def _slope_table(
+    key: str,
+    keys: Sequence[str],
+    rows: Sequence[Mapping[str, Any]],
+    metric: str,
+    reading: str,
+    partners: Sequence[str],
+) -> list[str]:
+    """The ``SWEEP.md`` lines of the log-log slope of ``metric`` against ``key``, per line."""
+    slopes = {
+        name: loglog_slope(xs, ys)
+        for name, (xs, ys) in lines(key, keys, rows, metric, partners).items()
+    }
+    return [
+        f"Log-log slope s of `{metric}` against `{key}` (jump ∝ `{key}`^s: {reading}):",
+        "",
+        *table(
+            ["line", "slope"], [[name, format_number(s, ".3f")] for name, s in slopes.items()]
+        ).splitlines(),
+    ]
 
 
 def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, Any]]) -> list[Path]:
@@ -286,18 +336,11 @@ def write_report(sweep_dir: Path, spec: SweepSpec, rows: Sequence[Mapping[str, A
         path = key_figure(key, keys, rows, sweep_dir / f"{file_stem(key)}.png", spec.name, partners)
         written.append(path)
         text += ["", f"## Against `{key}`", "", f"![{key}]({path.name})", ""]
-        slopes = {
-            name: loglog_slope(xs, ys)
-            for name, (xs, ys) in lines(key, keys, rows, SLOPE_METRIC, partners).items()
-        }
-        text += [
-            f"Log-log slope s of `{SLOPE_METRIC}` against `{key}` (jump ∝ `{key}`^s: "
-            "s = 1 on a dt sweep for a continuous transition, 0 for an abrupt one):",
-            "",
-            *table(
-                ["line", "slope"], [[name, format_number(s, ".3f")] for name, s in slopes.items()]
-            ).splitlines(),
-        ]
+        shown = {m for m, _ in shown_metrics(rows)}
+        slope_metrics = [(m, r) for m, r in SLOPE_METRICS if m == SLOPE_METRIC or m in shown]
+        for i, (metric, reading) in enumerate(slope_metrics):
+            text += [""] if i else []
+            text += _slope_table(key, keys, rows, metric, reading, partners)
     md = sweep_dir / "SWEEP.md"
     md.write_text("\n".join(text) + "\n", encoding="utf-8")
     return [*written, md]
