@@ -22,6 +22,7 @@ from typing import Any
 from analyzer.case import Case, check_unique_names, list_cases, load_case
 from analyzer.errors import ReproductionInterrupted, RunInterrupted
 from analyzer.fileio import atomic_write_text
+from analyzer.report.contacts import write_contact_figures
 from analyzer.report.reproduction import (
     REPORT_NAME,
     SUMMARY_NAME,
@@ -90,7 +91,8 @@ def reproduce(
     its ``metrics.json`` gets ``continuity.refinement`` (the order of every event window,
     :mod:`analyzer.metrics.refinement`) and its claims measured again. Each case is
     independent and deterministic, so the results do not depend on ``jobs``; only the
-    wall time does.
+    wall time does. With ``figures``, each family of contact-transition runs also gets its
+    figure (:func:`analyzer.report.contacts.write_contact_figures`, from the runs' logs).
 
     SIGINT and SIGTERM (to this process only or to its whole process group) stop it
     cleanly (:func:`_run_all`): every run in progress finishes its step and writes its log
@@ -133,6 +135,8 @@ def reproduce(
                 done[(case.name, True)],
                 case.dt,
             )
+    if figures:
+        write_contact_figures(out_root, load_metrics(out_root, names))
     total_steps = sum(d["steps"] for d in done.values())
     summary = {
         "cases": names,

@@ -1,6 +1,7 @@
 """Reports of runs: PNG figures, side-by-side tables and the end-of-run summary; the one
 Markdown table writer (:mod:`analyzer.report.markdown`) and ``REPORT.md``
-(:mod:`analyzer.report.reproduction`).
+(:mod:`analyzer.report.reproduction`; its contact-transition families:
+:mod:`analyzer.report.contacts`).
 
 :func:`write_figures` is imported on first use (PEP 562 module ``__getattr__``): it
 brings in matplotlib (≈ 0.8 s), which a run with ``--no-figures`` never needs.
