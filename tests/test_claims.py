@@ -26,6 +26,7 @@ from analyzer.claims import (
 )
 from analyzer.errors import CaseError
 from analyzer.log import RunData, TaskSeries
+from analyzer.log.contacts import ContactSeries
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -208,9 +209,33 @@ LIMIT_ACTIVATION = np.array([0.0, 0.3, 1.0, 0.0, 0.5])  # on at k = 1, off at 3,
 HAND_METRICS = {
     "continuity": {
         "jump_ratio": 1.7,
-        "refinement": {"events": [{"order": 0.9}, {"order": None}, {"order": 0.4}]},
+        "refinement": {
+            "events": [{"order": 0.9}, {"order": None}, {"order": 0.4}],
+            "contacts": {
+                "foot": [{"order": 1.0}, {"order": None}, {"order": 0.2}],
+                "hand": [{"order": 0.7}, {"order": 0.95}, {"order": None}],
+            },
+        },
     }
 }
+# two contacts over the 5 steps: the foot carries 10, 10.5, 9, 10, 10 N (active), the hand
+# 0 (inactive, ignored) then 4 and 8 N (active at k = 3, 4)
+FOOT_FZ = np.array([10.0, 10.5, 9.0, 10.0, 10.0])
+HAND_FZ = np.array([0.0, 0.0, 0.0, 4.0, 8.0])
+
+
+def contact_series_of(fz, active) -> ContactSeries:
+    n = len(fz)
+    force = np.zeros((n, 3))
+    force[:, 2] = fz
+    return ContactSeries(
+        force=force,
+        torque=None,
+        active=np.asarray(active, dtype=bool),
+        activation=np.asarray(active, dtype=float),
+        friction_margin=np.zeros(n),
+        position=np.zeros((n, 3)),
+    )
 
 
 def task_series(value, target=None, activation=None) -> TaskSeries:
@@ -252,6 +277,10 @@ def hand_run(case: dict | None = None, **tasks: TaskSeries) -> RunData:
         case={"name": "hand"} if case is None else case,
         environment={},
         control_level="velocity",
+        contacts={
+            "foot": contact_series_of(FOOT_FZ, [True] * 5),
+            "hand": contact_series_of(HAND_FZ, [False, False, False, True, True]),
+        },
     )
 
 
@@ -281,6 +310,12 @@ HAND_VALUES = [
     ("metric", {"path": "continuity.jump_ratio"}, 1.7),
     ("continuity_order", {}, 0.4),  # min over the events with an order
     ("continuity_order", {"stat": "max"}, 0.9),
+    ("contact_continuity_order", {}, 0.2),  # min over both contacts' windows
+    ("contact_continuity_order", {"contact": "hand", "stat": "max"}, 0.95),
+    ("contact_continuity_order", {"contact": "foot", "stat": "max"}, 1.0),
+    ("contact_normal_force_error", {"value": 10.0}, 6.0),  # the hand's 4 N, active
+    ("contact_normal_force_error", {"value": 6.0}, 4.5),  # the foot's 10.5 N
+    ("metric", {"path": "continuity.refinement.events.2.order"}, 0.4),  # a list index
 ]
 
 

@@ -47,8 +47,10 @@ def pin_solo():
 
 @pytest.fixture(scope="module")
 def stand(tmp_path_factory):
+    """The shipped stand shortened to 1 s (it lasts 5 s)."""
     out = tmp_path_factory.mktemp("stand")
-    return analyzer.run(CASE, out, figures=False), out / "solo12_stand" / "run.mcap"
+    case = parse_case(_stand_raw(duration=1.0), CASE)
+    return analyzer.run(case, out, figures=False), out / "solo12_stand" / "run.mcap"
 
 
 def accelerations(run) -> np.ndarray:
@@ -478,14 +480,14 @@ def lift():
 
 @pytest.mark.slow
 def test_lift_foot_stance_swing_and_forces(lift, pin_solo):
-    """The shipped ``solo12_lift_foot_abrupt`` (5001 steps, ~12 s): the HR contact removed
+    """The shipped ``solo12_lift_foot_abrupt`` (6001 steps, ~12 s): the HR contact removed
     over 2-4 s while its foot goes 3 cm up and back. The stance feet stay within 1e-6 m,
     HR lifts ≥ 2.9 cm and is back within 1e-5 m when its contact returns, its force is 0
     while removed and carries weight after; Σ f = m g where the CoM and the legs rest."""
     run = lift
     model, data = pin_solo
     t = run.t
-    assert run.solver.found.all() and run.q.shape == (5001, 19)
+    assert run.solver.found.all() and run.q.shape == (6001, 19)
     feet = []
     for qk in run.q:
         pin.framesForwardKinematics(model, data, qk)
@@ -511,7 +513,7 @@ def test_lift_foot_stance_swing_and_forces(lift, pin_solo):
 def test_lift_foot_dynamics_residual_and_force_jumps(lift, pin_solo):
     """M v̇ + h − Sᵀτ − Σ Jᵀ f by ``pin.rnea`` within 1e-9 of the generalized forces every
     20 steps; the contacts' largest force jump is inside the event windows (the HR
-    contact's return at 4 s), ≥ 10 times the largest outside."""
+    contact's removal at 2 s or its return at 4 s), ≥ 10 times the largest outside."""
     run = lift
     model, data = pin_solo
     a = accelerations(run)
@@ -520,10 +522,12 @@ def test_lift_foot_dynamics_residual_and_force_jumps(lift, pin_solo):
         assert np.abs(r).max() <= 1e-9 * np.abs(rnea).max(), k
     for name in FEET:
         jump = run.metrics["contacts"]["contacts"][name]["max_force_jump"]
-        assert jump["inside_t"] == pytest.approx(4.0) and jump["inside"] > 10 * jump["outside"]
+        assert jump["inside_t"] in (pytest.approx(2.0), pytest.approx(4.0))
+        assert jump["inside"] > 10 * jump["outside"]
     hr = run.contacts["contact_hr"].force
+    at_events = max(np.abs(hr[k] - hr[k - 1]).max() for k in (2000, 4000))
     assert run.metrics["contacts"]["contacts"]["contact_hr"]["max_force_jump"]["inside"] == (
-        pytest.approx(np.abs(hr[4000] - hr[3999]).max(), rel=1e-12)
+        pytest.approx(at_events, rel=1e-12)
     )
 
 
@@ -544,10 +548,10 @@ def test_lift_foot_support_margin(lift):
 
 @pytest.mark.slow
 def test_g1_single_support():
-    """The shipped ``g1_single_support_abrupt`` (1901 steps at 2 ms): two surface contacts,
-    the CoM over the left sole, the right contact removed over 2.2-2.9 s while a
+    """The shipped ``g1_single_support_abrupt`` (2501 steps at 2 ms): two surface contacts,
+    the CoM over the left sole, the right contact removed over 2.2-3.6 s while a
     frame_position task holds the foot. No failed step, both soles within 2e-6 m, the right
-    force 0 while removed and carrying weight after, Σ f = m g once settled (t ≥ 3.6 s),
+    force 0 while removed and carrying weight after, Σ f = m g once settled (t ≥ 4.3 s),
     the dynamics residual by ``pin.rnea`` within 1e-8 of the generalized forces."""
     model = pin.buildModelFromUrdf(
         str(resolve_robot("example-robot-data:g1", None)), pin.JointModelFreeFlyer()
@@ -556,7 +560,7 @@ def test_g1_single_support():
     run = analyzer.run(ROOT / "cases" / "g1_single_support_abrupt.toml")
     t, soles = run.t, {"contact_left": "left_ankle_roll_link"}
     soles["contact_right"] = "right_ankle_roll_link"
-    assert run.solver.found.all() and run.q.shape == (1901, 36)
+    assert run.solver.found.all() and run.q.shape == (2501, 36)
     start = None
     for qk in run.q[::10]:
         pin.framesForwardKinematics(model, data, qk)
@@ -564,14 +568,14 @@ def test_g1_single_support():
         start = p if start is None else start
         assert np.abs(p - start).max() < 2e-6
     right = run.contacts["contact_right"]
-    removed = (t > 2.2 - 1e-9) & (t < 2.9 - 1e-9)
+    removed = (t > 2.2 - 1e-9) & (t < 3.6 - 1e-9)
     assert not right.active[removed].any() and right.active[~removed].all()
     assert np.all(right.force[removed] == 0.0) and np.all(right.torque[removed] == 0.0)
-    assert np.all(right.force[t > 2.9 - 1e-9, 2] > 0.0)
+    assert np.all(right.force[t > 3.6 - 1e-9, 2] > 0.0)
     total = run.contacts["contact_left"].force + right.force
     weight = pin.computeTotalMass(model) * 9.81  # 327.08 N
     np.testing.assert_allclose(
-        total[t >= 3.6], np.tile([0, 0, weight], ((t >= 3.6).sum(), 1)), atol=1e-6
+        total[t >= 4.3], np.tile([0, 0, weight], ((t >= 4.3).sum(), 1)), atol=1e-6
     )
     a = accelerations(run)
     for k in range(0, len(a), 20):
