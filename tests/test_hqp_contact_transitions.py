@@ -15,10 +15,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_hqp_contacts import G, _foot, _point, _rigid_body, _stance
+from test_hqp_contacts import G, _foot, _input, _point, _rigid_body, _stance
 
 from analyzer.case import ScheduleEntry
-from analyzer.controllers.base import StepInput, TaskRows
+from analyzer.controllers.base import TaskRows
 from analyzer.controllers.hqp import HQPController
 from analyzer.controllers.hqp.contact_transitions import ContactEvent, contact_event
 from analyzer.schedule import Schedule, contact_phase, derive_events, phased_contacts
@@ -30,21 +30,6 @@ def _controller(nv: int, transition: str) -> HQPController:
     (tests/test_hqp_contacts.py, the symmetric stance)."""
     return HQPController(
         nq=nv, level="torque", transition=transition, floating=True, regularization=1e-3
-    )
-
-
-def _input(old, new, beta, tasks, contacts, M, h) -> StepInput:
-    return StepInput(
-        t=0.0,
-        q=np.zeros(M.shape[0]),
-        dq=np.zeros(M.shape[0]),
-        tasks=tasks,
-        old=old,
-        new=new,
-        beta=beta,
-        mass_matrix=M,
-        bias=h,
-        contacts=contacts,
     )
 
 

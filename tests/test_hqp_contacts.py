@@ -24,20 +24,24 @@ def _controller(nv: int, *, floating: bool = True, **options) -> HQPController:
     return HQPController(nq=nv, level="torque", transition="abrupt", floating=floating, **options)
 
 
-def _step(ctrl, stack, tasks, contacts, M, h) -> object:
-    inp = StepInput(
+def _input(old, new, beta, tasks, contacts, M, h) -> StepInput:
+    """A torque-level step input at rest (q = dq = 0) from ``old`` to ``new`` at ``beta``."""
+    return StepInput(
         t=0.0,
         q=np.zeros(M.shape[0]),
         dq=np.zeros(M.shape[0]),
         tasks=tasks,
-        old=stack,
-        new=stack,
-        beta=1.0,
+        old=old,
+        new=new,
+        beta=beta,
         mass_matrix=M,
         bias=h,
         contacts=contacts,
     )
-    return ctrl.step(inp)
+
+
+def _step(ctrl, stack, tasks, contacts, M, h) -> object:
+    return ctrl.step(_input(stack, stack, 1.0, tasks, contacts, M, h))
 
 
 def _point(name, J, desired, mu=0.5, f_min=0.0, f_max=np.inf) -> ContactRows:
