@@ -373,6 +373,12 @@ def test_max_force_jump_inside_and_outside_the_windows_by_hand():
     f = np.array([[0, 0, 5], [0, 0, 5.5], [0, 0, 0], [0, 0, 0], [1, -2, 0], [np.nan] * 3])
     window = EventWindow(0.2, 0.2, 0.25, "removal", "contact removed", True)
     got = max_force_jump(t, f, [window])
-    assert got == {"inside": 5.5, "inside_t": 0.2, "outside": 2.0, "outside_t": 0.4}
+    assert got == {
+        "inside": 5.5,
+        "inside_t": 0.2,
+        "outside": 2.0,
+        "outside_t": 0.4,
+        "events": [{"t": 0.2, "label": "contact removed", "max_jump": 5.5, "max_jump_t": 0.2}],
+    }
     assert max_force_jump(t, f, [])["inside"] is None  # no window: nothing inside
     assert max_force_jump(t, f, [])["outside"] == 5.5

@@ -13,6 +13,14 @@ from matplotlib.image import imread
 
 from analyzer.case import parse_case
 from analyzer.log import read_run
+from analyzer.report.cells import NONE
+from analyzer.report.contact_figures import (
+    CONTACT_LEGEND_WIDTH,
+    CONTACT_PANEL_WIDTH,
+    contact_event_windows,
+    moved_in_run,
+)
+from analyzer.report.contact_tables import contact_row, contact_timing_row, order_range
 from analyzer.report.contacts import (
     contact_events,
     contact_families,
@@ -21,21 +29,8 @@ from analyzer.report.contacts import (
     moved_contacts,
     write_contact_figures,
 )
-from analyzer.report.figures import (
-    CONTACT_LEGEND_WIDTH,
-    CONTACT_PANEL_WIDTH,
-    DPI,
-    FIGSIZE,
-    contact_event_windows,
-    moved_in_run,
-)
-from analyzer.report.reproduction import (
-    NONE,
-    build_report,
-    contact_row,
-    contact_timing_row,
-    order_range,
-)
+from analyzer.report.figures import DPI, FIGSIZE
+from analyzer.report.reproduction import build_report
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -108,9 +108,12 @@ def test_step_input_is_what_the_run_loop_builds(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- step Function
 
 PAPER_HQP_CASES = sorted(
-    p.stem for p in list_cases() if load_case(p).controller == "hqp" and load_case(p).paper
-)  # the paper cases (solo12_base_ik has no [paper]: at its held state every command is
-# ~1e-9, the size of the two paths' solver tolerance, 1.2e-9 apart)
+    p.stem
+    for p in list_cases()
+    if load_case(p).controller == "hqp" and load_case(p).paper and load_case(p).base == "fixed"
+)  # the fixed-base paper cases: those the compiled step runs (a floating base and contacts
+# take the numpy contact path; solo12_base_ik has no [paper]: at its held state every
+# command is ~1e-9, the size of the two paths' solver tolerance, 1.2e-9 apart)
 
 
 @pytest.mark.parametrize("name", PAPER_HQP_CASES)

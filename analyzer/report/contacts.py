@@ -12,7 +12,7 @@ A run's *moved contacts* are the contact tasks that a schedule event inserts or 
 (:func:`moved_contacts`, from ``schedule_events``), and its *contact events* the schedule
 events that do (:func:`contact_events`). The figure of a family (:func:`contact_figure_path`
 under the results folder) is drawn from the runs' logs by
-:func:`analyzer.report.figures.contact_transition_figure` (:func:`write_contact_figures`).
+:func:`analyzer.report.contact_figures.contact_transition_figure` (:func:`write_contact_figures`).
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def write_contact_figures(out_root: Path, metrics: Mapping[str, Mapping[str, Any
         The written files.
     """
     from analyzer.log import read_run
-    from analyzer.report.figures import contact_transition_figure
+    from analyzer.report.contact_figures import contact_transition_figure
 
     out_root = Path(out_root)
     paths = []

@@ -17,13 +17,9 @@ from typing import Any
 
 from analyzer.claims import Verdict, failing, judge_all, kim_qp_count
 from analyzer.fileio import atomic_write_text
-from analyzer.report.contacts import (
-    contact_events,
-    contact_families,
-    contact_figure_path,
-    moved_contacts,
-)
-from analyzer.report.markdown import table
+from analyzer.report.cells import NONE, fmt, ms, section
+from analyzer.report.contact_tables import contact_timing_section, contacts_section
+from analyzer.report.contacts import contact_families
 from analyzer.stack import stack_text
 
 PAPERS = {
@@ -47,20 +43,6 @@ JUMP_RATIO_NOTE = (
 
 REPORT_NAME = "REPORT.md"
 SUMMARY_NAME = "reproduce.json"
-NONE = "–"
-"""What a missing value prints as."""
-
-
-def _fmt(value: Any) -> str:
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, list):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
-    if value is None:
-        return NONE
-    return str(value)
 
 
 def _paper_of(source: str) -> str:
@@ -88,14 +70,6 @@ def claim_failures(metrics: Mapping[str, Mapping[str, Any]], refined: bool = Tru
     return out
 
 
-def _section(
-    title: str, text: Sequence[str], header: Sequence[str], rows: list[list[Any]]
-) -> list[str]:
-    """``## title``, its paragraphs (``text``), the table and a blank line, as lines."""
-    intro = [line for paragraph in text for line in (paragraph, "")]
-    return [f"## {title}", "", *intro, *table(header, rows).splitlines(), ""]
-
-
 CLAIMS_HEADER = ("case", "claim", "paper", "criterion", "measured", "verdict", "figure")
 
 
@@ -118,12 +92,12 @@ def _claims_section(
                     f"{c['claim']} ({src})",
                     c["paper"],
                     v.criterion or NONE,
-                    f"{_fmt(c['measured'])}{unit}",
+                    f"{fmt(c['measured'])}{unit}",
                     f"**{v.text}**",
                     fig,
                 ]
             )
-    return _section(title, [], CLAIMS_HEADER, cells)
+    return section(title, [], CLAIMS_HEADER, cells)
 
 
 REFINEMENT_HEADER = (
@@ -141,33 +115,33 @@ def _refinement_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
     intro = (
         "Each case also ran at dt/2; per event window J(h) is the largest per-step command "
         "jump ‖u_k − u_{k−1}‖∞ inside the window (from "
-        f"{_fmt(_lead(metrics))} s before the event to its end + margin) of the run at "
+        f"{fmt(_lead(metrics))} s before the event to its end + margin) of the run at "
         "step h, and order = log2(J(dt) / J(dt/2)) (`analyzer/metrics/refinement.py`). "
         + JUMP_RATIO_NOTE
     )
     rows: list[list[Any]] = []
     for name, m in metrics.items():
         ref = m["continuity"].get("refinement")
-        ratio = _fmt(m["continuity"].get("jump_ratio"))
+        ratio = fmt(m["continuity"].get("jump_ratio"))
         if ref is None:
             rows.append([name, "not refined", "", "", "", "", ratio])
             continue
         if not ref["events"]:
             rows.append([name, "no event", "", "", "", "", ratio])
         for e in ref["events"]:
-            order = _fmt(e["order"]) if e["order"] is not None else f"{NONE} ({e['reason']})"
+            order = fmt(e["order"]) if e["order"] is not None else f"{NONE} ({e['reason']})"
             rows.append(
                 [
                     name,
                     f"{e['kind']} at {e['t']:g} s",
                     f"{e['t']:g}–{e['window_end']:g}",
-                    _fmt(e["jump_dt"]),
-                    _fmt(e["jump_dt2"]),
+                    fmt(e["jump_dt"]),
+                    fmt(e["jump_dt2"]),
                     order,
                     ratio,
                 ]
             )
-    return _section("Continuity by step refinement", [intro], REFINEMENT_HEADER, rows)
+    return section("Continuity by step refinement", [intro], REFINEMENT_HEADER, rows)
 
 
 def _lead(metrics: Mapping[str, Mapping[str, Any]]) -> Any:
@@ -201,176 +175,21 @@ def _timing_section(kim: Mapping[str, Mapping[str, Any]]) -> list[str]:
     for name, m in kim.items():
         tr = m["timing"].get("transition") or {}
         ratio = (
-            _fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"{NONE} ({tr.get('reason')})"
+            fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"{NONE} ({tr.get('reason')})"
         )
         rows.append(
             [
                 name,
                 tr.get("steps_in", NONE),
-                _ms(tr.get("median_in_s")),
-                _ms(tr.get("median_out_s")),
+                ms(tr.get("median_in_s")),
+                ms(tr.get("median_out_s")),
                 ratio,
                 f"{w / wo:.2f}",
                 f"{w} / {wo}",
             ]
         )
     title = "Step time with a transition in progress (Kim 2019 Sec. V-B)"
-    return _section(title, [intro], TIMING_HEADER, rows)
-
-
-def _ms(x: Any) -> str:
-    return NONE if x is None else f"{1e3 * x:.3f}"
-
-
-CONTACTS_HEADER = (
-    "case",
-    "method",
-    "moved contact",
-    "max force jump in the windows [N]",
-    "max τ jump in the windows [N m]",
-    "force order (min–max)",
-    "τ order (min–max)",
-    "friction margin min [N]",
-    "support margin min [m]",
-    "dynamics residual max [N, N m]",
-    "figure",
-)
-
-
-def order_range(entries: Sequence[Mapping[str, Any]] | None) -> str:
-    """``min–max`` of the ``order`` of refinement entries (one number when they agree);
-    :data:`NONE` without an entry with an order (not refined, or no window)."""
-    orders = [e["order"] for e in entries or () if e.get("order") is not None]
-    if not orders:
-        return NONE
-    lo, hi = _fmt(min(orders)), _fmt(max(orders))
-    return lo if lo == hi else f"{lo}–{hi}"
-
-
-def _per_contact(moved: Sequence[str], cell: Any) -> str:
-    """``cell(c)`` of the one moved contact, or ``c: cell(c)`` of each, ``; ``-joined."""
-    if len(moved) == 1:
-        return cell(moved[0])
-    return "; ".join(f"{c}: {cell(c)}" for c in moved) or NONE
-
-
-def _lowest_friction_margin(contacts: Mapping[str, Mapping[str, Any]]) -> str:
-    margins = [
-        (c["friction_margin_min"], name)
-        for name, c in contacts.items()
-        if c.get("friction_margin_min") is not None
-    ]
-    if not margins:
-        return NONE
-    margin, name = min(margins)
-    return f"{_fmt(margin)} ({name})"
-
-
-def contact_row(name: str, m: Mapping[str, Any], figure: str) -> list[str]:
-    """The "Contact transitions" row of the run ``name`` (its metrics ``m``; ``figure``:
-    the family figure's link target)."""
-    moved = moved_contacts(m)
-    contacts = m["contacts"]["contacts"]
-    cont = m["continuity"]
-    ref = cont.get("refinement") or {}
-    tau_jumps = [e["max_jump"] for e in cont.get("events", []) if e.get("max_jump") is not None]
-    return [
-        name,
-        m["case"]["transition"],
-        ", ".join(moved) or NONE,
-        _per_contact(moved, lambda c: _fmt(contacts[c]["max_force_jump"]["inside"])),
-        _fmt(max(tau_jumps) if tau_jumps else None),
-        _per_contact(moved, lambda c: order_range((ref.get("contacts") or {}).get(c))),
-        order_range(ref.get("events")) if ref else NONE,
-        _lowest_friction_margin(contacts),
-        _fmt(m["contacts"].get("support_margin_min")),
-        _fmt(m["contacts"].get("dynamics_residual_max")),
-        f"[figure]({figure})",
-    ]
-
-
-def _contacts_section(families: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[str]:
-    intro = (
-        "Runs that differ only by their contact transition (`abrupt`: the contact's force "
-        "appears or vanishes in one step; `force_ramp`: TSID's ramp of the upper bound of "
-        "a removed contact's normal force; `hqp`: Kim 2019's eq. (11) on the contact, "
-        "`analyzer/controllers/hqp/contact_transitions.py`), grouped by the case name "
-        "without its transition (`analyzer/report/contacts.py`). The moved contact is the "
-        "one a schedule event inserts or removes. Jumps are the largest per-step "
-        "‖x_k − x_{k−1}‖∞ inside the event windows of the run (`contacts.<c>.max_force_jump."
-        "inside`, world axes; τ: `continuity.events`, actuated torques); the orders are "
-        "those of the step refinement over every window (force: `continuity.refinement."
-        "contacts`; τ: `continuity.refinement.events`; "
-        f"{NONE}: not refined). The friction margin μ n·f − ‖f_t‖ is the lowest of every "
-        "contact over its active steps (the contact named), the support margin the CoM's "
-        "distance to the support polygon's boundary (> 0 inside), the dynamics residual "
-        "‖M v̇ + h − Sᵀ τ − Σ Jᵀ f‖∞. Figures: the normal forces of each family, one panel "
-        "per contact event."
-    )
-    rows = [
-        contact_row(name, m, contact_figure_path(stem))
-        for stem, runs in families.items()
-        for name, m in runs.items()
-    ]
-    return _section("Contact transitions", [intro], CONTACTS_HEADER, rows)
-
-
-CONTACT_TIMING_HEADER = (
-    "case",
-    "method",
-    "contact events",
-    "QPs/step in contact transitions",
-    "QPs/step over the run",
-    "steps in transition",
-    "median in transition [ms]",
-    "median without [ms]",
-    "ratio",
-)
-
-
-def _qp_range(lows: Sequence[Any], highs: Sequence[Any]) -> str:
-    """``min(lows)–max(highs)`` of the counts that are not None (one number when they
-    agree), :data:`NONE` without any."""
-    lows, highs = [x for x in lows if x is not None], [x for x in highs if x is not None]
-    if not lows:
-        return NONE
-    lo, hi = min(lows), max(highs)
-    return str(lo) if lo == hi else f"{lo}–{hi}"
-
-
-def contact_timing_row(name: str, m: Mapping[str, Any]) -> list[str]:
-    """The QP and step-time row of the run ``name`` (its metrics ``m``)."""
-    events = contact_events(m)
-    tim = m["timing"]
-    tr = tim.get("transition") or {}
-    ratio = _fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"{NONE} ({tr.get('reason')})"
-    return [
-        name,
-        m["case"]["transition"],
-        ", ".join(f"{e['kind']} at {e['t']:g} s" for e in events) or NONE,
-        _qp_range([e["qp_count_min"] for e in events], [e["qp_count_max"] for e in events]),
-        _qp_range([tim.get("qp_count_min")], [tim.get("qp_count_max")]),
-        tr.get("steps_in", NONE),
-        _ms(tr.get("median_in_s")),
-        _ms(tr.get("median_out_s")),
-        ratio,
-    ]
-
-
-def _contact_timing_section(
-    families: Mapping[str, Mapping[str, Mapping[str, Any]]],
-) -> list[str]:
-    intro = (
-        "The QPs per step logged while a schedule event that inserts or removes a contact "
-        "is in progress (`schedule_events`), beside the range over every step of the run "
-        "(`timing.qp_count_min/max`: `metrics.json` holds no count of the steps outside "
-        "the events); the step "
-        "times as in the table of Kim 2019 above (`timing.transition`: the steps of every "
-        "event, contact and task phases, over the other steps of the same run)."
-    )
-    rows = [contact_timing_row(name, m) for runs in families.values() for name, m in runs.items()]
-    title = "QPs and step time with a contact transition in progress"
-    return _section(title, [intro], CONTACT_TIMING_HEADER, rows)
+    return section(title, [intro], TIMING_HEADER, rows)
 
 
 QP_HEADER = ("case", "event", "stacks", "paper's formula", "paper", "logged QPs/step")
@@ -392,15 +211,15 @@ def _qp_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
             formula, value = kim_qp_count(e["kind"], e["old"], e["new"])
             stacks = f"{stack_text(e['old'])} → {stack_text(e['new'])}"
             event = f"{e['kind']} at {e['t']:g} s"
-            rows.append([name, event, stacks, formula, _fmt(value), _fmt(e["qp_count_max"])])
+            rows.append([name, event, stacks, formula, fmt(value), fmt(e["qp_count_max"])])
         for e in m["continuity"].get("events", []):
             kinds = set(e["kind"].split("+"))
             if kinds <= {"activation", "deactivation"}:
                 formula, _ = kim_qp_count(e["kind"], [], [])
                 event = f"{e['kind']} at {e['t']:.4g} s"
-                rows.append([name, event, e["label"], formula, NONE, _fmt(e["qp_count_max"])])
+                rows.append([name, event, e["label"], formula, NONE, fmt(e["qp_count_max"])])
     title = "QPs per step during the transitions (Kim 2019 Sec. III)"
-    return _section(title, [intro], QP_HEADER, rows)
+    return section(title, [intro], QP_HEADER, rows)
 
 
 ALL_RUNS_HEADER = (
@@ -441,16 +260,16 @@ def _all_runs_section(metrics: Mapping[str, Mapping[str, Any]]) -> list[str]:
                 c["level"],
                 m["steps"],
                 m["failed_steps"]["count"],
-                _fmt(_min_order(m)),
-                _fmt(cont.get("jump_ratio")),
-                _fmt(cont.get("max_command_jump")),
-                _fmt(max(pv) if pv else None),
-                _fmt(1e6 * tim["median_s"]),
-                _fmt(1e6 * tim["p99_s"]),
+                fmt(_min_order(m)),
+                fmt(cont.get("jump_ratio")),
+                fmt(cont.get("max_command_jump")),
+                fmt(max(pv) if pv else None),
+                fmt(1e6 * tim["median_s"]),
+                fmt(1e6 * tim["p99_s"]),
                 f"{tim['qp_count_min']}–{tim['qp_count_max']}",
             ]
         )
-    return _section("All runs", [], ALL_RUNS_HEADER, rows)
+    return section("All runs", [], ALL_RUNS_HEADER, rows)
 
 
 def build_report(out_root: Path, names: Sequence[str]) -> str:
@@ -502,7 +321,7 @@ def build_report(out_root: Path, names: Sequence[str]) -> str:
         lines += _timing_section(by_paper["Kim 2019"])
     families = contact_families(metrics)
     if families:
-        lines += _contacts_section(families) + _contact_timing_section(families)
+        lines += contacts_section(families) + contact_timing_section(families)
     lines += _qp_section(metrics)
     lines += _all_runs_section(metrics)
     lines += ["Sources:", ""] + [f"- `{n}/metrics.json`" for n in metrics] + [""]
