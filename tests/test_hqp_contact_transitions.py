@@ -232,3 +232,25 @@ def test_phased_contacts_of_a_case():
     assert phased_contacts("hqp", tasks) == {"hr"}
     assert phased_contacts("force_ramp", tasks) == {"hr"}
     assert phased_contacts("abrupt", tasks) == frozenset()
+
+
+@pytest.mark.parametrize("solver", ["daqp", "qrqp"])
+def test_other_solvers_agree_with_qpoases_through_a_removal(solver):
+    """The blended cascades solved by daqp and qrqp (the generable solvers) equal
+    qpOASES's through a contact removal on a random stance (measured in the closed loop on
+    solo12_lift_foot_hqp: daqp 3e-7 relative, qrqp 3e-8; osqp's ADMM fails there). Not on
+    the rigid body of four feet: its 12 motion rows on 6 accelerations are linearly
+    dependent, which daqp and qrqp refuse (qpOASES solves it)."""
+    M, h, contacts, task = _stance(1)
+    nv = M.shape[0]
+    old, new = (("c0", "c1"), ("acc",)), (("c0",), ("acc",))
+    names, tasks = ["c0", "c1"], {"acc": task}
+    ref = _controller(nv, "hqp")
+    other = HQPController(
+        nq=nv, level="torque", transition="hqp", floating=True, regularization=1e-3, solver=solver
+    )
+    for beta in (0.0, 0.3, 0.7, 0.999):
+        a = _solve(ref, old, new, beta, tasks, contacts, M, h)
+        b = _solve(other, old, new, beta, tasks, contacts, M, h)
+        scale = max(1.0, np.abs(_x(a, names)).max())
+        assert np.abs(_x(a, names) - _x(b, names)).max() < 1e-6 * scale, beta
