@@ -406,6 +406,8 @@ def test_a_one_row_split_task_logs_the_residuals_of_its_commands(tmp_path):
     runs = {}
     for mode in ("step", "fused"):
         setup = prepare(case.with_controller_options(mode=mode))
+        setup.plant = None  # the numpy τ and integrator in both: the same trajectory, bit
+        # for bit (the fused plant moves it at rounding, tests/test_step.py)
         runs[mode] = read_run(simulate_logged(setup, tmp_path / f"{mode}.mcap").mcap)
     step, fused = runs["step"], runs["fused"]
     np.testing.assert_array_equal(step.command, fused.command)

@@ -392,3 +392,61 @@ def test_a_setup_run_twice_starts_from_fresh_plans() -> None:
     assert first[0].size > 1  # the plans of the event were built during the run
     np.testing.assert_array_equal(first[0], first[1])
     np.testing.assert_array_equal(runs[0].command, runs[1].command)
+
+
+# --------------------------------------------------------------------------- fused plant
+
+FUSED = [
+    ("joint_limit_hqp", "torque", "euler"),
+    ("joint_limit_hqp", "torque", "semi_implicit_euler"),
+    ("obstacle_hqp", "acceleration", "euler"),
+    ("obstacle_hqp", "acceleration", "semi_implicit_euler"),
+    ("planar_insertion_hqp", "velocity", "euler"),
+]
+
+
+@pytest.mark.parametrize(("name", "level", "integrator"), FUSED)
+def test_compiled_step_integrates_as_numpy_and_its_torque_is_pinocchios(
+    name: str, level: str, integrator: str
+) -> None:
+    """On random states and times of the schedule: the step Function's next state == the
+    numpy integrator's on its command (1e-12), and at the torque level its τ == M u + h
+    of Pinocchio's ``rnea(q, dq, u)`` (1e-9 relative)."""
+    import pinocchio as pin
+
+    from analyzer.simulation.integrators import integrate
+
+    setup = prepare(compressed_case(name, 0.4, level=level, integrator=integrator))
+    assert setup.plant is not None and setup.plant.integrator == integrator
+    pm = pin.buildModelFromUrdf(str(setup.model.path))
+    data = pm.createData()
+    rng = np.random.default_rng(24)
+    q0, _ = setup.initial()
+    for t in rng.uniform(0.0, setup.case.duration, 6):
+        q, dq = q0 + rng.normal(0.0, 0.2, q0.size), rng.normal(0.0, 0.5, q0.size)
+        inp = step_input(setup, t, q, dq)
+        got = setup.controller.step(replace(inp, parameters=task_parameters(setup, t)))
+        assert got.found and got.next_state is not None, got.status
+        u = got.command
+        if level == "torque":
+            tau = pin.rnea(pm, data, q, dq, u)
+            np.testing.assert_allclose(got.torque, tau, rtol=0.0, atol=1e-9 * max(1.0, *abs(tau)))
+            command = inp.mass_matrix @ u + inp.bias  # the numpy path's τ
+        else:
+            assert got.torque is None
+            command = u
+        dynamics = None if level == "velocity" else (inp.mass_matrix, inp.bias)
+        expected = integrate(setup, q, dq, u, command, setup.case.dt, dynamics)
+        for mine, numpy_ in zip(got.next_state, expected, strict=True):
+            np.testing.assert_allclose(mine, numpy_, rtol=1e-12, atol=1e-12)
+
+
+def test_a_case_the_loop_integrates_in_numpy_has_no_fused_plant() -> None:
+    """rk4 at the torque level (M, h at intermediate states) and contacts keep the numpy
+    integrator: no plant, no next state from the step."""
+    setup = prepare(compressed_case("joint_limit_hqp", 0.05, integrator="rk4"))
+    assert setup.plant is None
+    q, dq = setup.initial()
+    inp = step_input(setup, 0.0, q, dq)
+    got = setup.controller.step(replace(inp, parameters=task_parameters(setup, 0.0)))
+    assert got.found and got.next_state is None and got.torque is None  # numpy: M u + h

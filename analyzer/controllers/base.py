@@ -207,14 +207,19 @@ class StepResult:
             the command, column 1 + i for the cascade truncated at level i of
             ``StepInput.new`` (``level_commands`` may then be empty); None: the run
             computes them from ``command`` and ``level_commands``.
-        torque: with contacts or a floating base, the actuator torques τ (one per
-            actuated velocity coordinate; the command sent to the robot); None: the
-            runner's ``M u + h``.
+        torque: the actuator torques τ (one per actuated velocity coordinate; the command
+            sent to the robot) when the step computed them: with contacts or a floating
+            base, and the compiled HQP step bound with a plant at the torque level (M u + h
+            inside its Function, with ``next_state``); None: the runner's ``M u + h``.
         forces: with contacts, each active contact's force (3) or wrench (6), world axes
             (N, N m), by name; empty otherwise.
         contact_activation: with contacts, each active contact's activation in [0, 1]
             (1 outside contact transitions, :mod:`analyzer.controllers.hqp.contact_transitions`),
             by name; empty otherwise.
+        next_state: (q⁺, dq⁺), the state one period later under this step's command, when
+            the step integrated it itself (the compiled HQP step bound with a plant,
+            :class:`analyzer.simulation.integrators.FixedBasePlant`); None: the runner
+            integrates (:mod:`analyzer.simulation.integrators`).
     """
 
     command: np.ndarray
@@ -228,6 +233,7 @@ class StepResult:
     torque: np.ndarray | None = None
     forces: Mapping[str, np.ndarray] = field(default_factory=dict)
     contact_activation: Mapping[str, float] = field(default_factory=dict)
+    next_state: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class Controller(Protocol):

@@ -17,12 +17,21 @@ ask, no compliance, no impact, no slip unless the QP's forces leave the friction
 which its rows forbid). ``rk4`` is refused with contacts
 (:func:`analyzer.simulation.setup.prepare`). Without contact tasks a fixed-base torque
 run integrates the forward dynamics ``v̇ = M⁻¹ (τ − h)`` of the logged τ.
+
+The fixed-base update is written once (:func:`next_state`, :func:`forward_dynamics`) for
+numpy arrays and CasADi symbols: :class:`FixedBasePlant` is that update as the compiled
+HQP step evaluates it inside its own Function (``bind(task_model, plant=)``, issue 24),
+which the loop then uses instead of :func:`integrate` (equal to rounding: CasADi's
+``solve`` and product are not numpy's LAPACK/BLAS calls). :func:`fused_plant` says
+where no plant is fused (floating base, contacts, ``rk4`` at the torque level).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 
@@ -36,20 +45,70 @@ def integrate(setup: Any, q, dq, u, cmd, dt, dynamics=None):
     group = getattr(setup, "integrate", None)
     if group is not None:
         return integrate_floating(group, case, q, dq, u, dt)
-    if case.level == "velocity":
-        return q + dt * u, u.copy()
+    velocity = case.level == "velocity"
+    if velocity:
+        u = np.array(u, dtype=float)  # the new dq, not a view of the command
     rigid = case.level == "torque" and bool(getattr(setup, "contacts", ()))
     if case.level == "torque" and case.integrator == "rk4" and not rigid:
         return rk4_torque(setup, q, dq, cmd, dt)
     if case.level == "torque" and not rigid:
         M, h = setup.dynamics(q, dq) if dynamics is None else dynamics
-        u = np.linalg.solve(M, cmd - h)  # forward dynamics with the symbolic M, h
-    if case.integrator == "euler":
+        u = forward_dynamics(M, h, cmd)  # with the symbolic M, h
+    return next_state(case.integrator, velocity, q, dq, u, dt)
+
+
+def next_state(integrator: str, velocity: bool, q, dq, u, dt: float):
+    """``(q⁺, dq⁺)`` of a fixed base after one period of ``u`` held (dq at the velocity
+    level, v̇ otherwise), on numpy arrays or CasADi symbols alike: the same operations in
+    the same order (the compiled step's fused update, :class:`FixedBasePlant`)."""
+    if velocity:
+        return q + dt * u, u
+    if integrator == "euler":
         return q + dt * dq, dq + dt * u
-    if case.integrator == "rk4":  # exact for a constant acceleration
+    if integrator == "rk4":  # exact for a constant acceleration
         return q + dt * dq + 0.5 * dt * dt * u, dq + dt * u
     dq_next = dq + dt * u  # semi-implicit (symplectic) Euler
     return q + dt * dq_next, dq_next
+
+
+def forward_dynamics(M, h, tau):
+    """``v̇ = M⁻¹ (τ − h)``: numpy's LU solve on arrays, CasADi's ``solve`` on symbols."""
+    if isinstance(M, ca.MX | ca.SX):
+        return ca.solve(M, tau - h)
+    return np.linalg.solve(M, tau - h)
+
+
+@dataclass(frozen=True)
+class FixedBasePlant:
+    """The loop's update of a fixed base (:func:`integrate`) as a function of symbols,
+    which a compiled step evaluates inside its own Function (``bind(..., plant=)``):
+    ``plant(q, dq, u, command, M, h) -> (q⁺, dq⁺)``; at the torque level the plant
+    follows ``v̇ = M⁻¹ (τ − h)`` of the command τ, as :func:`integrate` does.
+
+    Attributes:
+        level: ``"velocity"``, ``"acceleration"`` or ``"torque"``.
+        integrator: the case's integrator (``rk4`` only below the torque level).
+        dt: the control period, s.
+    """
+
+    level: str
+    integrator: str
+    dt: float
+
+    def __call__(self, q, dq, u, command, M, h):
+        if self.level == "torque":
+            u = forward_dynamics(M, h, command)
+        return next_state(self.integrator, self.level == "velocity", q, dq, u, self.dt)
+
+
+def fused_plant(case: Any, floating: bool, contacts: bool) -> FixedBasePlant | None:
+    """The plant a compiled step may fuse for ``case``, or None where the loop keeps its
+    numpy update: a floating base (SE(3), ``setup.integrate``), contact tasks (the plant
+    follows v̇, the contact path is numpy) and ``rk4`` at the torque level (it needs M
+    and h at intermediate states)."""
+    if floating or contacts or (case.level == "torque" and case.integrator == "rk4"):
+        return None
+    return FixedBasePlant(case.level, case.integrator, case.dt)
 
 
 def integrate_floating(group: Any, case: Any, q, dq, u, dt):
@@ -70,7 +129,7 @@ def integrate_floating(group: Any, case: Any, q, dq, u, dt):
 def rk4_torque(setup: Any, q, dq, tau, dt):
     def f(qq, vv):
         M, h = setup.dynamics(qq, vv)
-        return vv, np.linalg.solve(M, tau - h)
+        return vv, forward_dynamics(M, h, tau)
 
     k1q, k1v = f(q, dq)
     k2q, k2v = f(q + 0.5 * dt * k1q, dq + 0.5 * dt * k1v)

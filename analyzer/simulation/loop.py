@@ -23,7 +23,12 @@ Per step k (t_k = k dt), with q_k, dq_k the state:
    the run ends after recording the step);
 4. the step is stored in the columnar :class:`~analyzer.simulation.record.RunRecord` (residuals
    of every task for the priority-violation metric computed for all rows at once), and
-   the state integrated (:mod:`analyzer.simulation.integrators`);
+   the state integrated (:mod:`analyzer.simulation.integrators`). A good step of the
+   compiled HQP step on a fixed base without contacts brings its own next state and, at
+   the torque level, its τ = M u + h, both computed inside its Function (the plant,
+   :class:`~analyzer.simulation.integrators.FixedBasePlant`, fused by ``bind``); every
+   other step (other controllers, contacts, a floating base, ``rk4`` at the torque
+   level, a fallback command) is integrated in numpy;
 5. the new state is checked against the run's envelope (:mod:`analyzer.simulation.envelope`):
    a non-finite state, a joint far outside its URDF range or far too fast ends the run as
    *diverged* (ERROR event with the reason, ``stop_reason = "diverged"``, the log and the
@@ -301,9 +306,9 @@ class ClosedLoop:
         """Stage 3: (u, command, ok): the controller's, or the fallback's of a failed step
         (:mod:`analyzer.simulation.fallback`).
 
-        A result with a ``torque`` (contacts, a floating base) logs that τ (the actuated
-        joints) while u stays its v̇ (nv), which the plant follows
-        (:mod:`analyzer.simulation.integrators`); else the torque level logs M u + h."""
+        A result with a ``torque`` (contacts, a floating base, the compiled HQP step)
+        logs that τ (the actuated joints) while u stays its v̇ (nv); else the torque level
+        logs M u + h (numpy)."""
         u = np.asarray(res.command, dtype=float)
         ok = bool(res.found) and u.shape == (self.nq,) and bool(np.isfinite(u).all())
         tau = None if res.torque is None else np.asarray(res.torque, dtype=float)
@@ -374,11 +379,18 @@ class ClosedLoop:
             return True
         return False
 
-    def advance(self, t, q, dq, u, cmd, out: TaskOutputs):
+    def advance(self, t, q, dq, u, cmd, out: TaskOutputs, after=None):
         """Stage 5: the state after one control period, or None when it left the envelope
-        (the run diverged: an ERROR event says how)."""
-        dynamics = None if self.velocity else (out.M, out.h)
-        q, dq = integrate(self.setup, q, dq, u, cmd, self.case.dt, dynamics)
+        (the run diverged: an ERROR event says how).
+
+        ``after``: the step's own (q⁺, dq⁺) (``StepResult.next_state`` of a good step:
+        the compiled HQP step integrates inside its Function), else the numpy integrator
+        (:mod:`analyzer.simulation.integrators`) on u and the command."""
+        if after is not None:
+            q, dq = after
+        else:
+            dynamics = None if self.velocity else (out.M, out.h)
+            q, dq = integrate(self.setup, q, dq, u, cmd, self.case.dt, dynamics)
         self.divergence = self.envelope.violation(q, dq)
         if self.divergence:
             why = f"run diverged after the step at t = {t:g} s: {self.divergence}"
@@ -411,7 +423,8 @@ class ClosedLoop:
                 self.record_step(k, t, q, dq, state, stacks, out, solved, u, cmd, ok)
                 if self.conclude(k, t, solved, ok) or k == case.steps:
                     break
-                advanced = self.advance(t, q, dq, u, cmd, out)
+                after = solved.result.next_state if ok else None  # a fallback: numpy
+                advanced = self.advance(t, q, dq, u, cmd, out, after)
                 if advanced is None:
                     break
                 q, dq = advanced
@@ -470,9 +483,7 @@ def simulate(setup: Setup, log: Any = None, *, progress: bool = True) -> RunResu
         RunInterrupted: SIGINT or SIGTERM; the record and the log hold every finished
             step, the result of the part that ran is attached.
     """
-    bind = getattr(setup.controller, "bind", None)
-    if bind is not None:  # a fresh compiled step per run: no plan or hot start carried over
-        bind(setup.task_model)
+    setup.bind()  # a fresh compiled step per run: no plan or hot start carried over
     t_wall = time.perf_counter()
     with (
         native_stdout_filtered(),

@@ -24,6 +24,7 @@ from analyzer.codegen import CompiledEvaluator, maybe_compile
 from analyzer.controllers import CONTROLLERS, StepInput, controller_class
 from analyzer.errors import CaseError, ModelError
 from analyzer.schedule import Schedule, phased_contacts
+from analyzer.simulation.integrators import FixedBasePlant, fused_plant
 from analyzer.stack import Stack
 from analyzer.tasks.model import (
     TaskLayout,
@@ -58,6 +59,9 @@ class Setup:
             ``integrate()``, SE(3) for the base), None on a fixed base (q + v dt there).
         com: the compiled ``q -> c`` centre of mass (world, m; the model's ``com()``) of a
             case with contacts (logged in ``/analyzer/contacts``), else None.
+        plant: the state update a bound controller fuses into its step
+            (:func:`analyzer.simulation.integrators.fused_plant`; ``bind(task_model,
+            plant=)``), None where the loop integrates in numpy only.
     """
 
     case: Case
@@ -73,6 +77,12 @@ class Setup:
     dq0: np.ndarray | None = None
     integrate: CompiledEvaluator | None = None
     com: CompiledEvaluator | None = None
+    plant: FixedBasePlant | None = None
+
+    def bind(self) -> None:
+        """Bind the controller to the task model and the plant (a fresh compiled step:
+        no plan or hot start carried over); nothing for a controller without ``bind``."""
+        bind_controller(self.controller, self.task_model, self.plant)
 
     @property
     def layouts(self) -> tuple[TaskLayout, ...]:
@@ -222,9 +232,8 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
     p0 = np.concatenate([np.zeros(t.n_params) for t in tasks.values()] or [np.zeros(0)])
     values = task_model.evaluate(q0, dq0, p0).value
     x0 = {lay.name: np.array(values[lay.dims]) for lay in task_model.layouts}
-    bind = getattr(controller, "bind", None)
-    if bind is not None:  # the controller compiles its own step on the task model
-        bind(task_model)
+    plant = fused_plant(case, model.floating, bool(contacts))
+    bind_controller(controller, task_model, plant)
     return Setup(
         case=case,
         model=model,
@@ -241,7 +250,16 @@ def prepare(case: Case, *, codegen: bool = True) -> Setup:
             CompiledEvaluator(maybe_compile(model.integrate(), codegen)) if model.floating else None
         ),
         com=CompiledEvaluator(maybe_compile(model.com(), codegen)) if contacts else None,
+        plant=plant,
     )
+
+
+def bind_controller(controller: Any, task_model: TaskModel, plant: FixedBasePlant | None) -> None:
+    """``controller.bind(task_model, plant=plant)`` for a controller that compiles its own
+    step on the task model (has ``bind``), else nothing."""
+    bind = getattr(controller, "bind", None)
+    if bind is not None:
+        bind(task_model, plant=plant)
 
 
 def check_floating_level(case: Case) -> None:

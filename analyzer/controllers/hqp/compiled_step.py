@@ -11,16 +11,18 @@ default (mode ``"step"``: :meth:`~analyzer.controllers.hqp.HQPController.bind` b
 parameters):
 
     step(q, dq, p, weights) -> (u, command, node_u, node_slack, output_slack,
-                                value, target, error, signal[, residuals])
+                                value, target, error, signal[, residuals][, q_next, dq_next])
 
 ``u`` is dq (velocity level) or ddq (acceleration/torque), ``command`` is u or the torque
 τ = M u + h; ``weights`` are the plan's weights in ``Plan.weights`` order (β, then one
 activation per partial state-driven task); ``residuals`` (the run's step Functions,
 ``StepFunction(..., residuals=True)``): every task's residual for the command, each QP's
-solution and the free command (:func:`task_residuals`). Called through the buffer API it
-costs one call per step; with qrqp or DAQP it is also generated to C
-(:func:`analyzer.export.export_step_package`, ``analyzer codegen CASE``, from the open-loop
-walk of :mod:`analyzer.simulation.open_loop`), model evaluation included.
+solution and the free command (:func:`task_residuals`); ``q_next, dq_next`` (a run's
+step bound with a plant, :class:`~analyzer.simulation.integrators.FixedBasePlant`): the
+state one period later under the command, the loop's integrator in the Function. Called
+through the buffer API it costs one call per step; with qrqp or DAQP it is also generated
+to C (:func:`analyzer.export.export_step_package`, ``analyzer codegen CASE``, from the
+open-loop walk of :mod:`analyzer.simulation.open_loop`), model evaluation included.
 
 What is not inside the Function, and why:
 
@@ -50,7 +52,7 @@ import os
 import re
 import sys
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -76,6 +78,8 @@ STEP_OUTPUTS: tuple[str, ...] = (
     "error",
     "signal",
 )
+NEXT_STATE: tuple[str, str] = ("q_next", "dq_next")
+"""The outputs of a run's step Function with a plant (after ``residuals``)."""
 
 
 # --------------------------------------------------------------------------- step function
@@ -174,6 +178,11 @@ class StepFunction:
             order).
         split: the case splits tasks by their singular directions: take the sub-tasks'
             rows as the last input, ``split`` (:class:`SplitInput`).
+        plant: the run's update of the state over one period (``(q, dq, u, command, M,
+            h) -> (q⁺, dq⁺)`` on symbols, :class:`analyzer.simulation.integrators.
+            FixedBasePlant`): also output ``q_next`` and ``dq_next``, the state the loop
+            integrates to from this step's command, after the residuals; None: no
+            such outputs (the loop integrates in numpy).
 
     Raises:
         AnalyzerError: the plan is not fused, or the case splits tasks by singular
@@ -189,6 +198,7 @@ class StepFunction:
         *,
         residuals: bool = False,
         split: bool = False,
+        plant: Callable[..., tuple[ca.MX, ca.MX]] | None = None,
     ) -> None:
         if compiled.mode != "fused":
             raise AnalyzerError(f"step {name!r}: expected a fused plan, got mode {compiled.mode!r}")
@@ -261,6 +271,9 @@ class StepFunction:
                 residual = ca.vertcat(residual, box_residuals(sub_rows, scales, commands))
             outputs.append(ca.densify(residual))  # read as a dense buffer (an empty
             names.append("residuals")  # sub-task, of a one-row split task, is all zeros)
+        if plant is not None:  # the loop's integrator on this step's command
+            outputs.extend(ca.densify(x) for x in plant(q, dq, u, command, M, h))
+            names.extend(NEXT_STATE)
         self.function = ca.Function(name, inputs, outputs, input_names, names)
 
 
@@ -367,14 +380,21 @@ class CompiledStep:
     input (:class:`SplitInput`, from the sub-tasks' :class:`TaskRows` of the step input);
     the step's residuals then also hold the sub-tasks'.
 
+    Outputs the loop uses instead of its numpy arithmetic (issue 24), with a ``plant``:
+    the result's ``next_state`` is the Function's (q⁺, dq⁺), the loop's integrator on
+    the command, and at the torque level its ``torque`` the Function's τ = M u + h.
+    Without a plant, or at a failed step, neither (the loop's numpy τ and integrator).
+
     Args:
         plans: the fused HQP controller whose plans the steps solve (``error_on_fail``).
         task_model: the case's task model; its compiled Function is inlined.
+        plant: the run's state update to fuse (:class:`StepFunction`'s ``plant``), or None.
     """
 
-    def __init__(self, plans: Any, task_model: TaskModel) -> None:
+    def __init__(self, plans: Any, task_model: TaskModel, plant: Any = None) -> None:
         self.plans = plans
         self.task_model = task_model
+        self.plant = plant
         self.nq = task_model.nv  # the command's size
         self._tasks = task_model.evaluator.function
         self.split_input = SplitInput.of(task_model)
@@ -393,8 +413,10 @@ class CompiledStep:
         if compiled not in self._steps:
             name = f"run_step_{self._built}"
             split = bool(self.task_model.split)
-            tasks = self._tasks
-            step = StepFunction(self.task_model, compiled, name, tasks, residuals=True, split=split)
+            tasks, plant = self._tasks, self.plant
+            step = StepFunction(
+                self.task_model, compiled, name, tasks, residuals=True, split=split, plant=plant
+            )
             extras = {
                 "solver": self.plans.solver,
                 "mode": "step",
@@ -458,8 +480,23 @@ class CompiledStep:
         u = out[0].copy()
         if not np.isfinite(u).all():
             return StepResult(u, False, f"{self.plans.solver}: non-finite command", nodes)
-        residuals = out[len(STEP_OUTPUTS)][:, self._residual_columns(compiled, new)]
-        return StepResult(u, True, "ok", nodes, (), extras, task_residuals=residuals)
+        n = len(STEP_OUTPUTS)  # the outputs' order: StepFunction (residuals, then the state)
+        residuals = out[n][:, self._residual_columns(compiled, new)]
+        torque = after = None  # without a plant: the loop's numpy τ and integrator
+        if self.plant is not None:
+            after = (out[n + 1].copy(), out[n + 2].copy())
+            torque = out[1].copy() if self.task_model.level == "torque" else None
+        return StepResult(
+            u,
+            True,
+            "ok",
+            nodes,
+            (),
+            extras,
+            task_residuals=residuals,
+            torque=torque,
+            next_state=after,
+        )
 
     def _residual_columns(self, compiled: Any, new: Stack) -> list[int]:
         """Columns of the step's residual output for the command and each level of ``new``:

@@ -403,12 +403,14 @@ class HQPController:
         parameters (``StepInput.parameters``), not the rows."""
         return self._compiled_step is None
 
-    def bind(self, task_model: Any) -> None:
+    def bind(self, task_model: Any, plant: Any = None) -> None:
         """Compile this controller's run step on the case's task model (mode ``"step"``;
         nothing in the other modes): a :class:`~.compiled_step.CompiledStep` whose plans
         are those of a private fused copy of this controller with the solver option
         ``error_on_fail = true`` (a failed QP stops the evaluation; its status is read
-        then only). Binding again replaces the step.
+        then only). Binding again replaces the step. ``plant``: the run's state update
+        over one period, evaluated inside the step Function (its result's
+        ``next_state``; :func:`analyzer.simulation.integrators.fused_plant`), or None.
 
         A task model with contact tasks (layouts marked ``contact``), or a floating base,
         binds no compiled step (the contact level is built in numpy, :mod:`.contacts`; the
@@ -439,7 +441,7 @@ class HQPController:
             transition=self.transition,
             **{**options, "mode": "fused", "solver_options": strict},
         )
-        self._compiled_step = CompiledStep(plans, task_model)
+        self._compiled_step = CompiledStep(plans, task_model, plant)
 
     def plan(
         self, inp: StepInput | PlanQuery
