@@ -53,6 +53,17 @@ def stand(tmp_path_factory):
     return analyzer.run(case, out, figures=False), out / "solo12_stand" / "run.mcap"
 
 
+def frame_drift(qs, model, data, frames) -> float:
+    """The largest distance (m, ∞-norm) of the ``frames`` from their position at ``qs[0]``
+    over the configurations ``qs``, by Pinocchio."""
+    positions = []
+    for qk in qs:
+        pin.framesForwardKinematics(model, data, qk)
+        positions.append([data.oMf[model.getFrameId(f)].translation.copy() for f in frames])
+    positions = np.array(positions)
+    return float(np.abs(positions - positions[0]).max())
+
+
 def accelerations(run) -> np.ndarray:
     """(K - 1, nv) v̇ of each step but the last, from the logged velocities."""
     return np.diff(run.dq, axis=0) / run.data.case["dt"]
@@ -84,12 +95,7 @@ def test_stand_no_failure_feet_fixed_command_width(stand, pin_solo):
     model, data = pin_solo
     assert run.solver.found.all() and run.q.shape == (STEPS, 19)
     assert run.command.shape == (STEPS, 12)  # the actuated joints' τ, not nv
-    start = None
-    for qk in run.q[::10]:
-        pin.framesForwardKinematics(model, data, qk)
-        feet = np.array([data.oMf[model.getFrameId(f)].translation for f in FEET.values()])
-        start = feet if start is None else start
-        assert np.abs(feet - start).max() < 1e-6
+    assert frame_drift(run.q[::10], model, data, FEET.values()) < 1e-6
 
 
 def test_stand_forces_carry_the_weight(stand, pin_solo):
@@ -561,12 +567,7 @@ def test_g1_single_support():
     t, soles = run.t, {"contact_left": "left_ankle_roll_link"}
     soles["contact_right"] = "right_ankle_roll_link"
     assert run.solver.found.all() and run.q.shape == (2501, 36)
-    start = None
-    for qk in run.q[::10]:
-        pin.framesForwardKinematics(model, data, qk)
-        p = np.array([data.oMf[model.getFrameId(f)].translation for f in soles.values()])
-        start = p if start is None else start
-        assert np.abs(p - start).max() < 2e-6
+    assert frame_drift(run.q[::10], model, data, soles.values()) < 2e-6
     right = run.contacts["contact_right"]
     removed = (t > 2.2 - 1e-9) & (t < 3.6 - 1e-9)
     assert not right.active[removed].any() and right.active[~removed].all()

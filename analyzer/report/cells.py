@@ -6,7 +6,7 @@ contact-transition sections).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from analyzer.report.markdown import table
@@ -37,3 +37,23 @@ def section(
 
 def ms(x: Any) -> str:
     return NONE if x is None else f"{1e3 * x:.3f}"
+
+
+def transition_timing_cells(timing: Mapping[str, Any]) -> list[Any]:
+    """The cells of ``timing.transition`` (steps in transition, median step time in and
+    out of transitions in ms, their ratio or the reason it has none), as the report's
+    timing tables print them."""
+    tr = timing.get("transition") or {}
+    ratio = tr.get("ratio")
+    return [
+        tr.get("steps_in", NONE),
+        ms(tr.get("median_in_s")),
+        ms(tr.get("median_out_s")),
+        fmt(ratio) if ratio is not None else f"{NONE} ({tr.get('reason')})",
+    ]
+
+
+def span(lo: Any, hi: Any, show: Any = str) -> str:
+    """``lo–hi`` as ``show`` prints them, one number when both print the same."""
+    a, b = show(lo), show(hi)
+    return a if a == b else f"{a}–{b}"

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from analyzer.report.cells import NONE, fmt, ms, section
+from analyzer.report.cells import NONE, fmt, section, span, transition_timing_cells
 from analyzer.report.contacts import contact_events, contact_figure_path, moved_contacts
 
 CONTACTS_HEADER = (
@@ -30,10 +30,7 @@ def order_range(entries: Sequence[Mapping[str, Any]] | None) -> str:
     """``min–max`` of the ``order`` of refinement entries (one number when they agree);
     :data:`NONE` without an entry with an order (not refined, or no window)."""
     orders = [e["order"] for e in entries or () if e.get("order") is not None]
-    if not orders:
-        return NONE
-    lo, hi = fmt(min(orders)), fmt(max(orders))
-    return lo if lo == hi else f"{lo}–{hi}"
+    return span(min(orders), max(orders), fmt) if orders else NONE
 
 
 def _per_contact(moved: Sequence[str], cell: Any) -> str:
@@ -121,28 +118,20 @@ def _qp_range(lows: Sequence[Any], highs: Sequence[Any]) -> str:
     """``min(lows)–max(highs)`` of the counts that are not None (one number when they
     agree), :data:`NONE` without any."""
     lows, highs = [x for x in lows if x is not None], [x for x in highs if x is not None]
-    if not lows:
-        return NONE
-    lo, hi = min(lows), max(highs)
-    return str(lo) if lo == hi else f"{lo}–{hi}"
+    return span(min(lows), max(highs)) if lows else NONE
 
 
 def contact_timing_row(name: str, m: Mapping[str, Any]) -> list[str]:
     """The QP and step-time row of the run ``name`` (its metrics ``m``)."""
     events = contact_events(m)
     tim = m["timing"]
-    tr = tim.get("transition") or {}
-    ratio = fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"{NONE} ({tr.get('reason')})"
     return [
         name,
         m["case"]["transition"],
         ", ".join(f"{e['kind']} at {e['t']:g} s" for e in events) or NONE,
         _qp_range([e["qp_count_min"] for e in events], [e["qp_count_max"] for e in events]),
         _qp_range([tim.get("qp_count_min")], [tim.get("qp_count_max")]),
-        tr.get("steps_in", NONE),
-        ms(tr.get("median_in_s")),
-        ms(tr.get("median_out_s")),
-        ratio,
+        *transition_timing_cells(tim),
     ]
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 from analyzer.claims import Verdict, failing, judge_all, kim_qp_count
 from analyzer.fileio import atomic_write_text
-from analyzer.report.cells import NONE, fmt, ms, section
+from analyzer.report.cells import NONE, fmt, section, transition_timing_cells
 from analyzer.report.contact_tables import contact_timing_section, contacts_section
 from analyzer.report.contacts import contact_families
 from analyzer.stack import stack_text
@@ -173,21 +173,7 @@ def _timing_section(kim: Mapping[str, Mapping[str, Any]]) -> list[str]:
     )
     rows: list[list[Any]] = []
     for name, m in kim.items():
-        tr = m["timing"].get("transition") or {}
-        ratio = (
-            fmt(tr.get("ratio")) if tr.get("ratio") is not None else f"{NONE} ({tr.get('reason')})"
-        )
-        rows.append(
-            [
-                name,
-                tr.get("steps_in", NONE),
-                ms(tr.get("median_in_s")),
-                ms(tr.get("median_out_s")),
-                ratio,
-                f"{w / wo:.2f}",
-                f"{w} / {wo}",
-            ]
-        )
+        rows.append([name, *transition_timing_cells(m["timing"]), f"{w / wo:.2f}", f"{w} / {wo}"])
     title = "Step time with a transition in progress (Kim 2019 Sec. V-B)"
     return section(title, [intro], TIMING_HEADER, rows)
 

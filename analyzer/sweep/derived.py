@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from analyzer.report import contacts as report_contacts
 from analyzer.sweep.table import flatten
 
 MAIN_METRICS: tuple[tuple[str, str], ...] = (
@@ -38,17 +39,10 @@ def _max(values: list[Any]) -> float | None:
     return max(numbers) if numbers else None
 
 
-def _stack_names(stack: Any) -> set[str]:
-    return {name for level in stack or [] for name in level}
-
-
 def moved_contacts(metrics: Mapping[str, Any]) -> set[str]:
-    """The contacts of ``metrics`` that a schedule event inserts or removes."""
-    contacts = set((metrics.get("contacts") or {}).get("contacts") or {})
-    moved: set[str] = set()
-    for ev in metrics.get("schedule_events") or []:
-        moved |= _stack_names(ev.get("old")) ^ _stack_names(ev.get("new"))
-    return contacts & moved
+    """The contacts of ``metrics`` that a schedule event inserts or removes
+    (:func:`analyzer.report.contacts.moved_contacts`, as a set)."""
+    return set(report_contacts.moved_contacts(metrics))
 
 
 def derived_columns(metrics: Mapping[str, Any], tracking: Mapping[str, Any]) -> dict[str, Any]:

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
-import numpy as np
 
 from analyzer.case_table import CaseTable
 from analyzer.targets import Target
@@ -28,10 +27,9 @@ from analyzer.tasks.base import (
     Task,
     TaskExpressions,
     common_fields,
-    reference_parameters,
     tracking_expressions,
 )
-from analyzer.tasks.frame_position import AXES, parse_position_target
+from analyzer.tasks.frame_position import AXES, SelectedAxes, parse_axes, parse_position_target
 from analyzer.tasks.keys import TaskKey, target_type
 from analyzer.tasks.state_activation import parse_activation
 
@@ -55,23 +53,13 @@ def com_drift(model: Any, q: ca.SX, dq: ca.SX) -> ca.SX:
 
 
 @dataclass(frozen=True, kw_only=True)
-class CenterOfMass(Task):
+class CenterOfMass(SelectedAxes, Task):
     """Position of the centre of mass along ``axes`` (world coordinates, m)."""
 
     target: Target
     axes: str = AXES
 
     keys = (TARGET, AXES_KEY)
-
-    @property
-    def dim(self) -> int:
-        """Number of selected axes."""
-        return len(self.axes)
-
-    @property
-    def n_params(self) -> int:
-        """[x_d; ẋ_d; ẍ_d]."""
-        return 3 * self.dim
 
     def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
         """Rows J_c,sel u = law(c_d - c_sel) (module docstring)."""
@@ -81,16 +69,10 @@ class CenterOfMass(Task):
         drift = None if level == "velocity" else com_drift(model, q, dq)[sel]
         return tracking_expressions(com, J, drift, p, dq, level, self.gains)
 
-    def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
-        """The target's (x_d, ẋ_d, ẍ_d) at ``t``."""
-        return reference_parameters(self.target, t, x0)
-
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> CenterOfMass:
         """Parse a ``com`` table."""
-        axes = AXES_KEY.string(table)
-        if len(set(axes)) != len(axes) or not set(axes) <= set(AXES):
-            raise table.error("axes", f'{AXES_KEY.type}, e.g. "xy"', axes)
+        axes = parse_axes(table, AXES_KEY)
         return cls(
             **common_fields(table, level),
             target=parse_position_target(table, len(axes)),

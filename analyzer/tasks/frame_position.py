@@ -63,16 +63,13 @@ def parse_position_target(table: CaseTable, dim: int, axes_hint: bool = True) ->
     return target_from_value(raw, table.key("target"), table.file, dim)
 
 
-@dataclass(frozen=True, kw_only=True)
-class FramePosition(Task):
-    """Position of the origin of ``frame`` along ``axes`` (world coordinates, m)."""
+class SelectedAxes:
+    """What a position task on a subset of the world axes shares (``frame_position``,
+    ``com``): its ``axes`` (a string of x, y, z) and its ``target`` give the row count and
+    the parameters [x_d; ẋ_d; ẍ_d] of the selected axes."""
 
-    frame: str
+    axes: str
     target: Target
-    axes: str = AXES
-
-    keys = (frame_key(), TARGET, AXES_KEY, SINGULAR)
-    activation_kinds = frozenset({"manipulability"})
 
     @property
     def dim(self) -> int:
@@ -84,22 +81,45 @@ class FramePosition(Task):
         """[x_d; ẋ_d; ẍ_d]."""
         return 3 * self.dim
 
+    def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
+        """The target's (x_d, ẋ_d, ẍ_d) at ``t``."""
+        return reference_parameters(self.target, t, x0)
+
+
+def parse_axes(table: CaseTable, key: TaskKey | None = None) -> str:
+    """The ``axes`` key (``key``, this module's by default): distinct letters of x, y, z.
+
+    Raises:
+        CaseError: a repeated letter or another one.
+    """
+    key = AXES_KEY if key is None else key
+    axes = key.string(table)
+    if len(set(axes)) != len(axes) or not set(axes) <= set(AXES):
+        raise table.error("axes", f'{key.type}, e.g. "xy"', axes)
+    return axes
+
+
+@dataclass(frozen=True, kw_only=True)
+class FramePosition(SelectedAxes, Task):
+    """Position of the origin of ``frame`` along ``axes`` (world coordinates, m)."""
+
+    frame: str
+    target: Target
+    axes: str = AXES
+
+    keys = (frame_key(), TARGET, AXES_KEY, SINGULAR)
+    activation_kinds = frozenset({"manipulability"})
+
     def expressions(self, model: Any, q: ca.SX, dq: ca.SX, p: ca.SX, level: str) -> TaskExpressions:
         """Rows J_sel u = law(x_d - x_sel) (see the module docstring)."""
         kin = FrameKinematics.of(model, self.frame, q, dq, level)
         ex = position_part(kin, self.axes, p, dq, level, self.gains)
         return with_manipulability_signal(ex, self.activation)
 
-    def parameters(self, t: float, x0: np.ndarray) -> np.ndarray:
-        """The target's (x_d, ẋ_d, ẍ_d) at ``t``."""
-        return reference_parameters(self.target, t, x0)
-
     @classmethod
     def from_table(cls, table: CaseTable, model: Any, level: str) -> FramePosition:
         """Parse a ``frame_position`` table."""
-        axes = AXES_KEY.string(table)
-        if len(set(axes)) != len(axes) or not set(axes) <= set(AXES):
-            raise table.error("axes", f'{AXES_KEY.type}, e.g. "xy"', axes)
+        axes = parse_axes(table)
         return cls(
             **common_fields(table, level),
             frame=frame_name(table, "frame", model),
